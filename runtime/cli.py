@@ -1,0 +1,45 @@
+"""The `vrfighter` command line: one entry point, one subcommand module each.
+
+Each command module exposes ``register(subparsers)``, which adds its parser and sets
+``func(args) -> int`` as the handler; :func:`main` returns that exit code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from . import cmd_bench, cmd_data, cmd_motion
+
+COMMANDS = (cmd_motion, cmd_data, cmd_bench)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser with every registered subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="vrfighter",
+        description="VR kung-fu fighter rig: motion core, tracker, renderer and runtime.")
+    parser.add_argument("--data", metavar="DIR",
+                        help="motion-capture data directory (default: $VRFIGHTER_DATA, "
+                             "../shared/mocap beside the checkout, then the user cache)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for module in COMMANDS:
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse ``argv`` (default ``sys.argv[1:]``), run the subcommand, return its exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
