@@ -19,6 +19,7 @@ from __future__ import annotations
 import io
 import math
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -292,7 +293,9 @@ def _frame_rows(lines: list[str], first: int, n_channels: int, file: str) -> np.
     if n_channels == 0:
         return np.zeros((sum(1 for line in block if line.strip()), 0))
     try:
-        values = np.loadtxt(block, dtype=np.float64, comments=None, ndmin=2)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "input contained no data"
+            values = np.loadtxt(block, dtype=np.float64, comments=None, ndmin=2)
     except ValueError:
         return _frame_rows_slow(lines, first, n_channels, file)
     if values.size == 0:
@@ -440,7 +443,7 @@ def _output_channels(motion: Motion) -> list[tuple[str, ...]]:
     return out
 
 
-def format_bvh(motion: Motion, *, precision: int = 6) -> str:
+def format_bvh(motion: Motion, *, precision: int = 9) -> str:
     """The BVH text of a motion (native units, angles in degrees with ``precision`` decimals)."""
     skeleton = motion.skeleton
     channels = _output_channels(motion)
@@ -480,7 +483,7 @@ def format_bvh(motion: Motion, *, precision: int = 6) -> str:
     return out.getvalue()
 
 
-def write_bvh(path: str | Path, motion: Motion, *, precision: int = 6) -> None:
+def write_bvh(path: str | Path, motion: Motion, *, precision: int = 9) -> None:
     """Write ``motion`` to a BVH file (native units, degrees, ``\\n`` line ends).
 
     Rotation channels keep each joint's order when it has three; other joints are written with

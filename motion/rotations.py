@@ -7,6 +7,8 @@ such as ``"ZYX"`` is *intrinsic* and read left to right, as BVH channel orders a
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -69,5 +71,8 @@ def matrix_to_euler(matrices: np.ndarray, order: str) -> np.ndarray:
     matrices = np.asarray(matrices, dtype=np.float64)
     shape = matrices.shape[:-2]
     flat = Rotation.from_matrix(matrices.reshape(-1, 3, 3))
-    angles = flat.as_euler(order.upper(), degrees=False)
+    with warnings.catch_warnings():
+        # at gimbal lock scipy sets the third angle to zero: still an exact representation
+        warnings.simplefilter("ignore", UserWarning)
+        angles = flat.as_euler(order.upper(), degrees=False)
     return angles.reshape(shape + (3,))
