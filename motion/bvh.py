@@ -38,16 +38,12 @@ UNIT_SCALES = (("m", 1.0), ("dm", 0.1), ("cmu", 0.0254 / 0.45), ("inch", 0.0254)
 _TYPICAL_DIAMETER_M = 2.1
 
 
-def _decode(raw: bytes) -> str:
+def decode_text(raw: bytes) -> str:
     """File bytes to text: UTF-8 (with or without BOM), else Latin-1 (never fails)."""
     try:
         return raw.decode("utf-8-sig")
     except UnicodeDecodeError:
         return raw.decode("latin-1")
-
-
-def _normalise_newlines(text: str) -> str:
-    return text.replace("\r\n", "\n").replace("\r", "\n")
 
 
 @dataclass
@@ -334,40 +330,66 @@ def detect_scale(skeleton: Skeleton) -> tuple[str, float]:
     return min(UNIT_SCALES, key=lambda u: abs(math.log(diameter * u[1] / _TYPICAL_DIAMETER_M)))
 
 
-def parse_bvh(text: str, name: str = "<text>", *, scale_to_m: float | None = None,
-              units: str | None = None) -> Motion:
-    """Parse BVH text into a :class:`Motion`.
+@dataclass
+class BvhTable:
+    """A BVH file read up to its channel table: skeleton (unit not yet decided), values, timing."""
 
-    ``name`` is used in messages. ``scale_to_m`` (metres per file unit) and ``units`` override
-    the size-based unit detection. Raises :class:`MotionFormatError` on anything malformed.
+    skeleton: Skeleton
+    values: np.ndarray  # (F, C) channel values in file order: file units, degrees
+    frame_time: float  # seconds, as written
+    notes: list[str]
+
+
+def parse_bvh_table(text: str, name: str = "<text>") -> BvhTable:
+    """Parse BVH text into its hierarchy and channel table (no rotation maths).
+
+    ``name`` is used in messages. Raises :class:`MotionFormatError` on anything malformed.
     """
-    lines = _normalise_newlines(text).split("\n")
+    lines = text.splitlines()  # \n, \r\n and \r alike
     motion_line = _find_motion_line(lines)
     if motion_line < 0:
-        first = next((i for i, line in enumerate(lines) if line.strip()), 0)
-        raise MotionFormatError("no MOTION section", name, len(lines) if first else 1)
+        raise MotionFormatError("no MOTION section", name, max(len(lines), 1))
     header = _HeaderParser(_header_tokens(lines, motion_line), name)
     if not header.tokens:
         raise MotionFormatError("no HIERARCHY before MOTION", name, motion_line + 1)
     header.parse()
     frames_declared, frame_time, data_start = _parse_motion_header(lines, motion_line, name)
-
     names, notes = _unique_names(header.names)
     skeleton = Skeleton(tuple(names), np.array(header.parents), np.array(header.offsets),
-                        tuple(header.channels), tuple(header.end_site), units=units or "unknown",
-                        scale_to_m=float(scale_to_m) if scale_to_m else 1.0, name=Path(name).stem)
+                        tuple(header.channels), tuple(header.end_site), name=Path(name).stem)
+    values = _frame_rows(lines, data_start, skeleton.n_channels, name)
+    if values.shape[0] != frames_declared:
+        notes.append(f"header says Frames: {frames_declared} but {values.shape[0]} data rows follow; "
+                     f"using {values.shape[0]}")
+    return BvhTable(skeleton, values, frame_time, notes)
+
+
+def fps_from_frame_time(frame_time: float) -> float:
+    """Frames per second from a BVH frame time, snapped to an integer rate when it is within
+    1e-4 of one (``0.0083333`` -> 120, not 120.0005; 29.97 stays 29.97)."""
+    fps = 1.0 / frame_time
+    nearest = round(fps)
+    return float(nearest) if nearest and abs(fps - nearest) < 1e-4 * fps else fps
+
+
+def parse_bvh(text: str, name: str = "<text>", *, scale_to_m: float | None = None,
+              units: str | None = None) -> Motion:
+    """Parse BVH text into a :class:`Motion` (native units).
+
+    ``name`` is used in messages. ``scale_to_m`` (metres per file unit) and ``units`` override
+    the size-based unit detection of :func:`detect_scale`. Raises :class:`MotionFormatError` on
+    anything malformed.
+    """
+    table = parse_bvh_table(text, name)
+    skeleton = table.skeleton
     if scale_to_m is None:
         unit, scale = detect_scale(skeleton)
         skeleton = skeleton.with_scale(scale, units or f"{unit} (detected)")
     else:
         skeleton = skeleton.with_scale(scale_to_m, units or "given")
-
-    values = _frame_rows(lines, data_start, skeleton.n_channels, name)
-    if values.shape[0] != frames_declared:
-        notes.append(f"header says Frames: {frames_declared} but {values.shape[0]} data rows follow; "
-                     f"using {values.shape[0]}")
-    rotations, translations = channels_to_transforms(skeleton, values)
-    return Motion(skeleton, 1.0 / frame_time, rotations, translations, source=name, notes=notes)
+    rotations, translations = channels_to_transforms(skeleton, table.values)
+    return Motion(skeleton, fps_from_frame_time(table.frame_time), rotations, translations,
+                  source=name, notes=table.notes)
 
 
 def channels_to_transforms(skeleton: Skeleton, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -414,7 +436,7 @@ def read_bvh(path: str | Path, *, scale_to_m: float | None = None, units: str | 
         raw = path.read_bytes()
     except OSError as exc:
         raise MotionFormatError(f"cannot read file: {exc.strerror or exc}", str(path)) from None
-    return parse_bvh(_decode(raw), str(path), scale_to_m=scale_to_m, units=units)
+    return parse_bvh(decode_text(raw), str(path), scale_to_m=scale_to_m, units=units)
 
 
 def _output_channels(motion: Motion) -> list[tuple[str, ...]]:

@@ -66,7 +66,7 @@ def test_base_fixture_exact_positions():
     assert m.skeleton.names == ("Hips", "Shoulder", "Elbow", "Elbow_end")
     assert m.skeleton.end_site == (False, False, False, True)
     assert m.n_frames == 2
-    assert m.fps == pytest.approx(30.0, abs=1e-3)
+    assert m.fps == 30.0  # 1/0.0333333 snapped
     np.testing.assert_allclose(positions(m), expected_base_positions(), atol=1e-9)
     # FK in metres applies the scale
     np.testing.assert_allclose(forward_kinematics(m)[0], expected_base_positions() * 0.01, atol=1e-11)
@@ -302,7 +302,7 @@ def test_every_real_bvh_loads(mocap_dir):
 def test_real_file_facts(mocap_dir):
     m = read_bvh(mocap_dir / "cmu-mocap/bvh/135_02.bvh")
     assert (m.n_frames, len(m.skeleton.channel_joints)) == (5202, 31)
-    assert m.fps == pytest.approx(120.0, abs=1e-3)
+    assert m.fps == 120.0
     assert m.skeleton.units.startswith("cmu") and m.skeleton.scale_to_m == pytest.approx(0.056444, rel=1e-4)
     boxing = read_bvh(mocap_dir / "assimp-boxing-toes/Boxing_Toes.bvh")
     assert boxing.n_frames == 3070 and boxing.fps == pytest.approx(100.0)
