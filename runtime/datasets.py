@@ -47,6 +47,7 @@ STATE_FILE = ".vrfighter-fetch.json"
 USER_AGENT = "vrfighter-data-fetch/0.1 (+python urllib)"
 KINDS = ("asf", "amc", "bvh", "json", "text")
 CHECKSUM_POLICIES = ("strict", "advisory")
+LAYOUTS = ("", "cmu-mb2")
 CHUNK = 1 << 16
 
 
@@ -93,6 +94,7 @@ class FileEntry:
     derived: str | None = None
     reference_size: int | None = None
     reference_sha256: str | None = None
+    layout: str = ""
 
     @property
     def is_derived(self) -> bool:
@@ -222,6 +224,9 @@ def _check_entry(e: FileEntry, where: str, datasets: dict[str, Dataset]) -> None
                             f"{', '.join(CHECKSUM_POLICIES)}")
     if e.kind == "amc" and not e.skeleton:
         raise ManifestError(f"{where}: an amc entry needs 'skeleton'")
+    if e.layout not in LAYOUTS:
+        raise ManifestError(f"{where}: layout {e.layout!r} is not one of "
+                            f"{', '.join(repr(x) for x in LAYOUTS)}")
     if e.is_derived:
         if e.url or e.kind != "bvh" or not e.skeleton:
             raise ManifestError(f"{where}: a derived entry is a bvh with 'skeleton' and no 'url'")
@@ -461,7 +466,7 @@ def fetch(manifest: Manifest, dest: str | os.PathLike, *, mirror: str | None = N
         digest = _complete_digest(e, dest / e.path, state)
         if digest is not None:
             hashes[e.path] = digest
-            results[e.path] = FileResult(e.path, "skipped", e.url, size=(dest / e.path).stat().st_size)
+            results[e.path] = FileResult(e.path, "skipped", size=(dest / e.path).stat().st_size)
         else:
             todo.append(e)
 
@@ -573,64 +578,86 @@ class _Verifier:
         self._skeletons: dict[str, Any] = {}
 
     def verify(self, e: FileEntry, path: Path) -> list[str]:
-        """Warnings for an acceptable file; raises _FileProblem for a bad one."""
+        """Warnings for an acceptable file; raises _FileProblem for a bad one.
+
+        A file whose bytes match the manifest is kept even if our reader rejects it (that is a
+        reader problem, reported as a warning). A file that differs from the reference copy
+        (possible only under the "advisory" policy) is kept only if it parses.
+        """
         warnings: list[str] = []
-        matched = self._checksum(e, path, warnings)
-        parsed = self._parse(e, path, warnings, must_parse=not matched)
-        if not matched and not parsed:
-            raise _FileProblem(warnings.pop() if warnings else "cannot be verified")
+        match, detail = self._checksum(e, path)
+        try:
+            parsed, note = self._parse(e, path)
+        except _FileProblem as exc:
+            if match is None:
+                raise _FileProblem(f"content differs from the reference copy ({detail}) and "
+                                   f"{exc}") from None
+            return [f"matches the reference checksum, but {exc}"]
+        if match == "text":
+            warnings.append("differs from the reference copy only in line ends/trailing blanks")
+        if match is None:
+            if not parsed:
+                raise _FileProblem(f"content differs from the reference copy ({detail}) and "
+                                   f"cannot be verified: {note}")
+            warnings.append(f"content differs from the reference copy ({detail}); "
+                            f"kept because it parses")
+        elif not parsed and note:
+            warnings.append(note)
         return warnings
 
-    def _checksum(self, e: FileEntry, path: Path, warnings: list[str]) -> bool:
-        """True when the content matches the manifest; raises for a strict mismatch."""
-        size = path.stat().st_size
+    def _checksum(self, e: FileEntry, path: Path) -> tuple[str | None, str]:
+        """("exact" | "text" | None, detail); raises _FileProblem for a strict mismatch."""
         digest = sha256_file(path)
         if digest == e.sha256:
-            return True
+            return "exact", ""
         if e.checksum == "advisory" and e.sha256_text and sha256_text_file(path) == e.sha256_text:
-            warnings.append("differs from the reference copy only in line ends/trailing blanks")
-            return True
-        detail = f"sha256 {digest[:12]}..., expected {e.sha256[:12]}...; {size} bytes, expected {e.size}"
+            return "text", ""
+        size = path.stat().st_size
+        detail = (f"sha256 {digest[:12]}..., expected {e.sha256[:12]}...; "
+                  f"{size} bytes, expected {e.size}")
         if e.checksum == "strict":
             raise _FileProblem(f"checksum mismatch ({detail})" + _html_hint(path))
-        warnings.append(f"content differs from the reference copy ({detail}); kept because it parses")
-        return False
+        return None, detail + _html_hint(path)
 
-    def _parse(self, e: FileEntry, path: Path, warnings: list[str], must_parse: bool) -> bool:
-        """True when the file parsed; False (with a warning) when no reader could be used."""
+    def _parse(self, e: FileEntry, path: Path) -> tuple[bool, str]:
+        """(True, "") when the file parsed; (False, why) when no reader could be used.
+
+        Raises _FileProblem naming the file and line when the file is malformed.
+        """
         try:
             if e.kind == "json":
                 json.loads(path.read_bytes().decode("utf-8"))
-                return True
+                return True, ""
             if e.kind == "text":
-                return not must_parse
+                return False, ""
             if e.kind == "bvh":
-                return self._call("read_bvh", warnings, str(path)) is not None
+                _, why = self._call("read_bvh", str(path))
+                return not why, why
             if e.kind == "asf":
-                skeleton = self._call("read_asf", warnings, str(path))
-                if skeleton is not None:
+                skeleton, why = self._call("read_asf", str(path))
+                if not why:
                     self._skeletons[e.path] = skeleton
-                return skeleton is not None
+                return not why, why
             if e.kind == "amc":
                 skeleton = self.skeleton(e.skeleton)
                 if skeleton is None:
-                    warnings.append(f"not parsed: its skeleton {e.skeleton} is not available")
-                    return False
-                return self._call("read_amc", warnings, str(path), skeleton) is not None
+                    return False, f"not parsed: its skeleton {e.skeleton} is not available"
+                _, why = self._call("read_amc", str(path), skeleton)
+                return not why, why
         except self.errors as exc:
             raise _FileProblem(_parse_problem(exc, e.path)) from None
         except (ValueError, UnicodeDecodeError) as exc:
             raise _FileProblem(f"does not parse: {type(exc).__name__}: {exc}") from None
         except Exception as exc:  # a reader bug on odd input must not stop the other files
             raise _FileProblem(f"does not parse (reader error): {type(exc).__name__}: {exc}") from None
-        return False
+        return False, f"no check for kind {e.kind}"
 
-    def _call(self, name: str, warnings: list[str], *args: Any) -> Any:
+    def _call(self, name: str, *args: Any) -> tuple[Any, str]:
+        """(the reader's result, "") or (None, why) when that reader is not available."""
         fn = getattr(self.readers, name)
         if fn is None:
-            warnings.append(f"not parsed: {self.readers.missing.get(name, name + ' missing')}")
-            return None
-        return fn(*args)
+            return None, f"not parsed: {self.readers.missing.get(name, name + ' missing')}"
+        return fn(*args), ""
 
     def skeleton(self, relpath: str) -> Any:
         """The parsed ASF at ``relpath`` under dest (cached), or None when unavailable."""
@@ -682,6 +709,8 @@ def _derive_one(e: FileEntry, dest: Path, hashes: dict[str, str],
         if skeleton is None:
             return FileResult(e.path, "failed", reason=f"cannot derive: {e.skeleton} does not parse")
         motion = readers.read_amc(str(dest / e.derived), skeleton)
+        if e.layout == "cmu-mb2":
+            motion = to_cmu_mb2_layout(motion)
         readers.write_bvh(str(tmp), motion)
         back = readers.read_bvh(str(tmp))
         if back.n_frames != motion.n_frames:
@@ -693,11 +722,54 @@ def _derive_one(e: FileEntry, dest: Path, hashes: dict[str, str],
     finally:
         if tmp.exists():
             tmp.unlink()
-    warnings = []
-    if e.reference_sha256 and sha256_file(target) != e.reference_sha256:
-        warnings = []  # expected: our writer need not round like the reference converter
-    state["derived"][e.path] = {"sources": sources, "sha256": sha256_file(target)}
-    return FileResult(e.path, "derived", size=target.stat().st_size, warnings=warnings)
+    digest = sha256_file(target)
+    # Our writer need not round like the converter that made the reference copy, so a
+    # different checksum is not a problem; the state notes whether the bytes agree.
+    state["derived"][e.path] = {"sources": sources, "sha256": digest,
+                                "same_as_reference": digest == e.reference_sha256}
+    return FileResult(e.path, "derived", size=target.stat().st_size)
+
+
+# ASF bone -> joint name of the cgspeed/B. Hahne "MotionBuilder-friendly" CMU BVH release (the
+# layout of /work/shared/mocap/cmu-mocap/bvh, see its README).
+CMU_MB2_NAMES = {
+    "root": "Hips", "lowerback": "LowerBack", "upperback": "Spine", "thorax": "Spine1",
+    "lowerneck": "Neck", "upperneck": "Neck1", "head": "Head",
+}
+for _side, _word in (("l", "Left"), ("r", "Right")):
+    CMU_MB2_NAMES.update({
+        f"{_side}hipjoint": f"{_side.upper()}HipJoint", f"{_side}femur": f"{_word}UpLeg",
+        f"{_side}tibia": f"{_word}Leg", f"{_side}foot": f"{_word}Foot",
+        f"{_side}toes": f"{_word}ToeBase", f"{_side}clavicle": f"{_word}Shoulder",
+        f"{_side}humerus": f"{_word}Arm", f"{_side}radius": f"{_word}ForeArm",
+        f"{_side}wrist": f"{_word}Hand", f"{_side}hand": f"{_word}FingerBase",
+        f"{_side}fingers": f"{_word}HandIndex1", f"{_side}thumb": f"{_side.upper()}Thumb",
+    })
+del _side, _word
+
+
+def to_cmu_mb2_layout(motion: Any) -> Any:
+    """The same motion with the joint names and channel layout of the cgspeed CMU BVH files.
+
+    Joints are renamed by :data:`CMU_MB2_NAMES` (End Sites ``<bone>_end`` likewise); the root
+    gets ``Xposition Yposition Zposition Zrotation Yrotation Xrotation`` and every other joint
+    ``Zrotation Yrotation Xrotation``. Rotations and translations are unchanged (the writer
+    turns the matrices into angles of whatever order the channels say).
+    """
+    from motion.model import POSITION_CHANNELS, Motion, Skeleton
+
+    sk = motion.skeleton
+    zyx = ("Zrotation", "Yrotation", "Xrotation")
+    names, channels = [], []
+    for j, (name, end) in enumerate(zip(sk.names, sk.end_site)):
+        base = name[:-4] if end and name.endswith("_end") else name
+        new = CMU_MB2_NAMES.get(base, base)
+        names.append(f"{new}_end" if end else new)
+        channels.append(() if end else (POSITION_CHANNELS + zyx if j == 0 else zyx))
+    renamed = Skeleton(tuple(names), sk.parents, sk.offsets, tuple(channels), sk.end_site,
+                       units=sk.units, scale_to_m=sk.scale_to_m, name=sk.name)
+    return Motion(renamed, motion.fps, motion.rotations, motion.translations,
+                  motion.source, list(motion.notes))
 
 
 def _load_state(dest: Path) -> dict:

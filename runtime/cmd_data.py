@@ -1,0 +1,125 @@
+"""``vrfighter data``: where the motion-capture data is, and downloading it.
+
+- ``vrfighter data where [--json]``: the data directory the other commands would use, the rule
+  that chose it (see :mod:`runtime.datadir`) and how much of each dataset it holds.
+- ``vrfighter data fetch [--dest DIR] [--mirror URL] [--only DATASET ...] [--json]``: download
+  the manifest's files (:func:`runtime.datasets.fetch`). The destination is ``--dest``, else the
+  top-level ``--data`` when given, else the user cache directory (the last rule of the data
+  directory resolution, so later commands find the files without options).
+
+Exit codes: 0 success, 1 some file failed (fetch) or the data directory is missing (where),
+2 bad arguments (unknown dataset, unusable ``--data``, unreadable manifest).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from . import datadir, datasets
+
+
+def register(subparsers) -> None:
+    """Add ``data where`` and ``data fetch`` to the top-level subcommands."""
+    parser = subparsers.add_parser(
+        "data", help="find or download the motion-capture data",
+        description="Find or download the motion-capture data files.")
+    sub = parser.add_subparsers(dest="data_command", metavar="ACTION")
+    sub.required = True
+
+    where = sub.add_parser(
+        "where", help="show the data directory in use and what it holds",
+        description="Show the data directory the other commands use (--data, then "
+                    "$VRFIGHTER_DATA, then ../shared/mocap beside the checkout, then the user "
+                    "cache), the rule that chose it, and which datasets it holds.")
+    where.add_argument("--json", action="store_true", help="print JSON")
+    where.set_defaults(func=run_where)
+
+    fetch = sub.add_parser(
+        "fetch", help="download the default datasets and verify them",
+        description="Download the files of the manifest, verify each (checksum and parsing "
+                    "with our readers), and convert the CMU AMC files to BVH. Files already "
+                    "complete are skipped. Exit code 1 if any file failed.")
+    fetch.add_argument("--dest", metavar="DIR",
+                       help="where to put the files (default: --data if given, else the user "
+                            f"cache, {datadir.user_cache_dir()})")
+    fetch.add_argument("--mirror", metavar="URL",
+                       help="fetch every file from URL/<relative path> instead of its public "
+                            "source (http(s) URL, file:// URL or a local folder)")
+    fetch.add_argument("--only", metavar="DATASET", nargs="+", action="extend",
+                       help="only these datasets (default: all): "
+                            "cmu-mocap, hdm05, bandai-namco-research-motiondataset, "
+                            "assimp-boxing-toes")
+    fetch.add_argument("--manifest", metavar="FILE",
+                       help="another manifest TOML (default: the packaged one)")
+    fetch.add_argument("--timeout", metavar="SECONDS", type=float, default=60.0,
+                       help="network timeout per request (default: 60)")
+    fetch.add_argument("--no-progress", action="store_true", help="no progress bar")
+    fetch.add_argument("--json", action="store_true", help="print the report as JSON")
+    fetch.set_defaults(func=run_fetch)
+
+
+def _error(message: str) -> int:
+    print(f"vrfighter data: error: {message}", file=sys.stderr)
+    return 2
+
+
+def run_where(args: argparse.Namespace) -> int:
+    """Print the resolved data directory, its rule and its contents."""
+    try:
+        resolved = datadir.resolve_data_dir(getattr(args, "data", None))
+        manifest = datasets.load_manifest()
+    except (datadir.DataDirError, datasets.ManifestError) as exc:
+        return _error(str(exc))
+    rows, other = datasets.inventory(manifest, resolved.path)
+    if args.json:
+        print(json.dumps({
+            "path": str(resolved.path), "rule": resolved.rule, "exists": resolved.exists,
+            "datasets": [dict(vars(r), complete=r.complete) for r in rows],
+            "other": other,
+        }, indent=2))
+        return 0 if resolved.exists else 1
+    print(resolved.describe())
+    if resolved.exists:
+        for r in rows:
+            files = f"{r.size_ok}/{r.expected} files"
+            if r.present != r.size_ok:
+                files += f" (+{r.present - r.size_ok} of other size)"
+            derived = f"{r.derived_present}/{r.derived_expected} derived" if r.derived_expected else ""
+            state = "complete" if r.complete else "incomplete"
+            print(f"  {r.name:<37} {files:<12} {derived:<13} {r.bytes / 1e6:7.1f} MB  {state}")
+        if other:
+            print("  other entries: " + ", ".join(other))
+    return 0 if resolved.exists else 1
+
+
+def run_fetch(args: argparse.Namespace) -> int:
+    """Download the manifest's files into the destination and print the report."""
+    try:
+        manifest = datasets.load_manifest(args.manifest)
+        if args.only:
+            manifest = manifest.select(datasets=args.only)
+    except datasets.ManifestError as exc:
+        return _error(str(exc))
+    if args.dest:
+        dest = Path(args.dest).expanduser()
+    elif getattr(args, "data", None):
+        dest = Path(args.data).expanduser()
+    else:
+        dest = datadir.user_cache_dir()
+    progress = not args.no_progress and not args.json and sys.stderr.isatty()
+    try:
+        report = datasets.fetch(manifest, dest, mirror=args.mirror, progress=progress,
+                                timeout=args.timeout)
+    except OSError as exc:
+        return _error(f"cannot use {dest}: {exc}")
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=2))
+    else:
+        for r in report.results:
+            if r.status == "failed" or r.warnings:
+                print(r.describe())
+        print(report.summary())
+    return 0 if report.ok else 1

@@ -1,0 +1,164 @@
+"""`vrfighter motion info|export`: look inside a motion-capture file, or export joint positions."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from motion.bodymap import find_body_map, load_body_map_override
+from motion.errors import BodyMapError, MotionFormatError
+from motion.fk import forward_kinematics
+from motion.io import load_motion, motion_format
+from motion.morphology import measure
+
+
+def register(sub) -> None:
+    """Add ``motion info`` and ``motion export`` to the subcommand parser ``sub``."""
+    parser = sub.add_parser("motion", help="inspect or export a BVH / ASF-AMC file")
+    msub = parser.add_subparsers(dest="motion_command", metavar="ACTION")
+    msub.required = True
+
+    info = msub.add_parser("info", help="format, frames, units, morphology and body map of a file")
+    _common(info)
+    info.add_argument("--json", action="store_true", help="print one JSON object")
+    info.set_defaults(func=run_info)
+
+    export = msub.add_parser("export", help="world positions of every joint on every frame as CSV")
+    _common(export)
+    export.add_argument("--csv", required=True, metavar="OUT", help="output CSV file ('-' for stdout)")
+    export.add_argument("--units", choices=("native", "m"), default="m",
+                        help="length unit of the positions (default: metres)")
+    export.set_defaults(func=run_export)
+
+
+def _common(parser) -> None:
+    parser.add_argument("file", metavar="FILE", help="a .bvh, .amc or .asf file")
+    parser.add_argument("--asf", metavar="SKELETON.asf", help="ASF skeleton of an AMC file "
+                        "(default: the .asf beside it whose name prefixes the AMC's)")
+    parser.add_argument("--scale", type=float, metavar="M_PER_UNIT",
+                        help="metres per file unit, overriding the file or the size-based guess")
+    parser.add_argument("--body-map", metavar="TOML", help="TOML file overriding canonical body points")
+
+
+def _load(args):
+    return load_motion(args.file, asf=args.asf, scale_to_m=args.scale)
+
+
+def describe(motion, path: str, body_map_override: str | None = None) -> dict:
+    """Everything ``motion info`` reports, as a JSON-ready dict (lengths in metres)."""
+    skeleton = motion.skeleton
+    result = {
+        "file": path,
+        "format": motion_format(path),
+        "frames": motion.n_frames,
+        "fps": float(motion.fps),
+        "duration_s": float(motion.duration),
+        "joints": len(skeleton.channel_joints),
+        "joints_with_end_sites": skeleton.n_joints,
+        "channels": skeleton.n_channels,
+        "units": skeleton.units,
+        "scale_to_m": float(skeleton.scale_to_m),
+        "morphology": None,
+        "height_m": None,
+        "chain_lengths_m": None,
+        "body_map": None,
+        "notes": list(motion.notes),
+    }
+    try:
+        override = load_body_map_override(body_map_override) if body_map_override else None
+        body_map = find_body_map(skeleton, override=override)
+    except BodyMapError as err:
+        result["body_map_error"] = str(err)
+        result["body_map_missing"] = list(err.missing)
+        return result
+    morphology = measure(skeleton, body_map)
+    result["body_map"] = body_map.as_dict()
+    result["morphology"] = morphology.as_dict()
+    result["height_m"] = float(morphology.height_m)
+    result["chain_lengths_m"] = {k: float(v) for k, v in morphology.chain_lengths.items()}
+    return result
+
+
+def _print_info(info: dict, out) -> None:
+    print(f"file:       {info['file']}", file=out)
+    print(f"format:     {info['format']}", file=out)
+    print(f"frames:     {info['frames']} at {info['fps']:.6g} fps ({info['duration_s']:.2f} s)", file=out)
+    print(f"joints:     {info['joints']} with channels ({info['joints_with_end_sites']} with end sites), "
+          f"{info['channels']} channels", file=out)
+    print(f"units:      {info['units']}, x {info['scale_to_m']:.6g} to metres", file=out)
+    for note in info["notes"]:
+        print(f"note:       {note}", file=out)
+    if info["body_map"] is None:
+        print(f"body map:   not found: {info.get('body_map_error')}", file=out)
+        return
+    print(f"height:     {info['height_m']:.3f} m (estimated standing height)", file=out)
+    print("morphology (m):", file=out)
+    for name, value in info["morphology"].items():
+        print(f"  {name:<22} {value:.4f}", file=out)
+    print("chain lengths from the pelvis (m):", file=out)
+    for name, value in info["chain_lengths_m"].items():
+        print(f"  {name:<22} {value:.4f}", file=out)
+    print("body map:", file=out)
+    for point, joint in info["body_map"].items():
+        print(f"  {point:<22} {joint}", file=out)
+
+
+def run_info(args) -> int:
+    """``vrfighter motion info``: exit 0, or 2 when the file cannot be read."""
+    try:
+        motion = _load(args)
+        info = describe(motion, args.file, args.body_map)
+    except (MotionFormatError, BodyMapError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if args.json:
+        json.dump(info, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        _print_info(info, sys.stdout)
+    return 0
+
+
+def export_csv(motion, out, units: str = "m") -> None:
+    """Write ``frame,time,<joint>_x,<joint>_y,<joint>_z,...`` rows of world positions to ``out``.
+
+    Joint names are as written in the file (End Sites as ``<parent>_end``); positions in metres
+    (``units="m"``) or the file's native unit (``"native"``); time in seconds from frame 0.
+    """
+    positions, _ = forward_kinematics(motion, metres=(units == "m"))
+    names = motion.skeleton.names
+    header = ["frame", "time"] + [f"{n}_{axis}" for n in names for axis in "xyz"]
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(header)
+    table = np.column_stack([np.arange(motion.n_frames), motion.times(),
+                             positions.reshape(motion.n_frames, -1)])
+    fmt = ["%d"] + ["%.6f"] * (table.shape[1] - 1)
+    np.savetxt(out, table, fmt=fmt, delimiter=",")
+
+
+def run_export(args) -> int:
+    """``vrfighter motion export``: exit 0, or 2 when the file cannot be read or written."""
+    try:
+        motion = _load(args)
+    except (MotionFormatError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if args.csv == "-":
+        export_csv(motion, sys.stdout, args.units)
+        return 0
+    target = Path(args.csv)
+    try:
+        buffer = io.StringIO()
+        export_csv(motion, buffer, args.units)
+        target.write_text(buffer.getvalue(), encoding="utf-8")
+    except OSError as err:
+        print(f"error: cannot write {target}: {err.strerror or err}", file=sys.stderr)
+        return 2
+    print(f"wrote {motion.n_frames} frames x {motion.skeleton.n_joints} joints to {target} "
+          f"({'metres' if args.units == 'm' else motion.skeleton.units})", file=sys.stderr)
+    return 0
