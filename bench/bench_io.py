@@ -43,7 +43,13 @@ def run(data_dir: Path, quick: bool = False) -> list[Figure]:
         Figure("fk_fps", frames / median_seconds(lambda: forward_kinematics(motion), repeats),
                "frames/s", f"ours, {motion.skeleton.n_joints} joints incl. end sites, positions + rotations"),
     ]
-    figures += _bvhio_figures(path, frames, repeats, quick)
+    theirs = _bvhio_figures(path, frames, repeats, quick)
+    figures += theirs
+    ours = {f.name: f.value for f in figures}
+    for mine, peer in (("bvh_parse_fps", "bvhio_parse_fps"), ("fk_fps", "bvhio_fk_fps")):
+        if ours.get(peer):
+            figures.append(Figure(f"{mine[:-4]}_vs_bvhio", ours[mine] / ours[peer], "x",
+                                  f"{mine} / {peer}, same process"))
     amc, asf = data_dir / AMC, data_dir / ASF
     if amc.is_file() and asf.is_file():
         amc_motion = asf_amc.load_asf_amc(amc, asf)

@@ -37,6 +37,6 @@ def run(args) -> int:
         return 0
     print(data.describe())
     for f in figures:
-        value = "n/a" if f.value is None else f"{f.value:,.0f}"
+        value = "n/a" if f.value is None else f"{f.value:,.1f}" if f.unit == "x" else f"{f.value:,.0f}"
         print(f"{f.name:<18} {value:>12} {f.unit:<9} {f.detail}")
     return 0
