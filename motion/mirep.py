@@ -1,0 +1,794 @@
+"""The morphology-independent representation of poses (after Kulpa, Multon & Arnaldi 2005).
+
+A pose is stored as normalized Cartesian data that any skeleton with the canonical body points
+can replay (``../shared/docs/method.md``):
+
+- **frames**: the pelvis frame ``F_pelvis`` (world) and the chest frame relative to it. Both are
+  *anatomical* frames -- X to the body's left, Y up, Z the facing direction -- rigid with the
+  pelvis and chest joints: ``F = R_joint_world @ A`` with a constant alignment ``A`` per skeleton,
+  found from a standing reference pose (the rest pose when it is upright, else the most upright
+  frame of a take), so that any two skeletons agree on what "up" and "forward" mean;
+- **root**: the pelvis position divided by the standing pelvis height (``leg_scale``), so steps
+  scale with the character;
+- **spine** (spine base -> chest, in the pelvis frame) and **neck** (neck base -> head, in the chest
+  frame): the polyline of the chain's joints relative to its first joint, divided by the chain's
+  length; a skeleton with another vertebra count re-samples it by walking along the curve with
+  its own bone lengths;
+- **limbs** (shoulder -> elbow -> wrist in the chest frame, hip -> knee -> ankle in the pelvis
+  frame): ``n = (p2 - p0) / (a + b)`` and the **swivel** angle of the middle joint about the limb
+  axis, measured from a reference direction fixed in the parent frame ("down" for arms, "forward"
+  for legs, with a fallback when the limb points along it);
+- **segments** (clavicles, hands, feet, toe tips, head top): the distal point relative to the
+  proximal one, in the parent body frame, divided by the segment length (a unit vector).
+
+Decoding computes the canonical points of the target skeleton analytically (the middle joint of
+a limb on the circle where the two bone spheres meet, picked by the swivel; no iteration), then
+one pass down the hierarchy gives each joint the world rotation that aims its bone at the next
+point (minimal swing from its parent, or the stored frame for pelvis and chest) and its position
+by forward kinematics -- so every bone keeps exactly the target's length.
+
+Everything here is vectorised over frames (``F`` along axis 0). Units: metres, radians; the
+world frame is the capture's, Y up.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bodymap import BodyMap, find_body_map
+from .fk import forward_kinematics
+from .model import Motion, Skeleton
+from .morphology import measure
+
+UP = np.array([0.0, 1.0, 0.0])
+SIDES = ("left", "right")
+LIMBS = ("left_arm", "right_arm", "left_leg", "right_leg")
+
+# swivel reference directions in the parent body frame (X left, Y up, Z forward) and the
+# fallback used when the limb axis is within ~11 degrees of the primary one
+_SWIVEL_PRIMARY = np.array([[0, -1, 0], [0, -1, 0], [0, 0, 1], [0, 0, 1]], dtype=float)
+_SWIVEL_FALLBACK = np.array([[0, 0, -1], [0, 0, -1], [0, 1, 0], [0, 1, 0]], dtype=float)
+_SWIVEL_MIN_PERP = 0.2
+
+
+# ----------------------------------------------------------------------------- small kernels
+
+def _normalize(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.maximum(n, eps)
+
+
+def _apply(frames: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``frames @ v`` for stacks: frames ``(..., 3, 3)``, v ``(..., 3)``."""
+    return np.einsum("...ab,...b->...a", frames, v)
+
+
+def _apply_t(frames: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``frames.T @ v`` for stacks (world -> frame coordinates)."""
+    return np.einsum("...ba,...b->...a", frames, v)
+
+
+def swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The minimal rotations taking unit vectors ``a`` to unit vectors ``b``, ``(..., 3, 3)``.
+
+    ``R = I + [k]x + (k k^T - |k|^2 I) / (1 + a.b)`` with ``k = a x b``; for opposite vectors a
+    half turn about an axis perpendicular to ``a``.
+    """
+    k = np.cross(a, b)
+    c = np.einsum("...i,...i->...", a, b)
+    opposite = c < -1.0 + 1e-9
+    inv = 1.0 / np.where(opposite, 1.0, 1.0 + c)
+    r = (k[..., :, None] * k[..., None, :]) * inv[..., None, None]
+    diagonal = 1.0 - np.einsum("...i,...i->...", k, k) * inv
+    for i in range(3):
+        r[..., i, i] += diagonal
+    r[..., 0, 1] -= k[..., 2]
+    r[..., 0, 2] += k[..., 1]
+    r[..., 1, 0] += k[..., 2]
+    r[..., 1, 2] -= k[..., 0]
+    r[..., 2, 0] -= k[..., 1]
+    r[..., 2, 1] += k[..., 0]
+    if np.any(opposite):
+        aa = a[opposite]
+        helper = np.where(np.abs(aa[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+        n = _normalize(np.cross(aa, helper))
+        r[opposite] = 2 * n[:, :, None] * n[:, None, :] - np.eye(3)
+    return r
+
+
+def anatomical_frame(lateral: np.ndarray, up: np.ndarray = UP) -> np.ndarray:
+    """Frame ``(..., 3, 3)`` with columns X = lateral (to the left, made perpendicular to ``up``),
+    Y = up, Z = X x Y (forward)."""
+    up = np.broadcast_to(up, lateral.shape)
+    x = _normalize(lateral - np.einsum("...i,...i->...", lateral, up)[..., None] * up)
+    y = np.broadcast_to(_normalize(up), x.shape)
+    return np.stack([x, y, np.cross(x, y)], axis=-1)
+
+
+def _swivel_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reference ``r_hat`` and ``u x r_hat`` for limb axes ``u (..., 4, 3)`` in parent-frame coordinates."""
+    primary = np.broadcast_to(_SWIVEL_PRIMARY, u.shape)
+    fallback = np.broadcast_to(_SWIVEL_FALLBACK, u.shape)
+    perp = primary - np.einsum("...i,...i->...", primary, u)[..., None] * u
+    weak = np.linalg.norm(perp, axis=-1) < _SWIVEL_MIN_PERP
+    alt = fallback - np.einsum("...i,...i->...", fallback, u)[..., None] * u
+    r_hat = _normalize(np.where(weak[..., None], alt, perp))
+    return r_hat, np.cross(u, r_hat)
+
+
+def limb_encode(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, length: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Limb points (parent-frame coordinates, ``(..., 3)``) -> (normalized vector n, swivel angle).
+
+    ``length`` is the limb's total length a + b (broadcast against the leading shape).
+    """
+    d = p2 - p0
+    n = d / length[..., None]
+    u = _normalize(d)
+    r_hat, ur = _swivel_basis(u)
+    m = p1 - p0
+    m = m - np.einsum("...i,...i->...", m, u)[..., None] * u
+    swivel = np.arctan2(np.einsum("...i,...i->...", m, ur), np.einsum("...i,...i->...", m, r_hat))
+    return n, swivel
+
+
+def limb_decode(p0: np.ndarray, n: np.ndarray, swivel: np.ndarray, a: np.ndarray, b: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Normalized limb -> (middle point p1, end point p2), parent-frame coordinates.
+
+    ``d = n (a + b)``; ``L = |d|`` clamped to ``[|a - b|, a + b]``;
+    ``cos alpha = (a^2 + L^2 - b^2) / (2 a L)``;
+    ``p1 = p0 + a cos(alpha) u + a sin(alpha) (cos(swivel) r_hat + sin(swivel) u x r_hat)``.
+    """
+    d = n * (a + b)[..., None]
+    u = _normalize(d)
+    length = np.clip(np.linalg.norm(d, axis=-1), np.maximum(np.abs(a - b), 1e-9), a + b)
+    cos_a = np.clip((a * a + length * length - b * b) / (2 * a * length), -1.0, 1.0)
+    sin_a = np.sqrt(1.0 - cos_a * cos_a)
+    r_hat, ur = _swivel_basis(u)
+    around = np.cos(swivel)[..., None] * r_hat + np.sin(swivel)[..., None] * ur
+    p1 = p0 + (a * cos_a)[..., None] * u + (a * sin_a)[..., None] * around
+    p2 = p0 + length[..., None] * u
+    return p1, p2
+
+
+def chain_walk(curve: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Joints placed along a polyline with given bone lengths (the "re-sample any vertebra count").
+
+    Takes ``curve (F, V, 3)`` (V >= 1 vertices, the walk starts at vertex 0) and ``lengths (B,)``;
+    returns ``(F, B + 1, 3)``: each next joint is the first point ahead on the polyline at
+    distance ``lengths[k]`` from the previous joint (beyond the curve's end the last segment is
+    extended). With the curve's own bone lengths the vertices come back exactly.
+    """
+    f, v, _ = curve.shape
+    out = np.empty((f, len(lengths) + 1, 3))
+    out[:, 0] = current = curve[:, 0]
+    seg = np.zeros(f, dtype=np.int64)
+    t_at = np.zeros(f)
+    starts, ends = curve[:, :-1], curve[:, 1:]
+    d = ends - starts
+    aa = np.einsum("fsi,fsi->fs", d, d)
+    s_index = np.arange(v - 1)
+    tail = _normalize(d[:, -1]) if v > 1 else np.zeros((f, 3))
+    for k, length in enumerate(lengths):
+        if length <= 0 or v < 2:
+            nxt = current if length <= 0 else current + tail * length
+        else:
+            fvec = starts - current[:, None]
+            bb = 2 * np.einsum("fsi,fsi->fs", fvec, d)
+            cc = np.einsum("fsi,fsi->fs", fvec, fvec) - length * length
+            disc = bb * bb - 4 * aa * cc
+            with np.errstate(invalid="ignore", divide="ignore"):
+                t = (-bb + np.sqrt(np.maximum(disc, 0.0))) / (2 * aa)
+            lo = np.where(s_index[None] == seg[:, None], t_at[:, None] - 1e-12, 0.0)
+            ok = (disc >= 0) & (aa > 0) & (s_index[None] >= seg[:, None]) & (t >= lo) & (t <= 1 + 1e-9)
+            found = ok.any(axis=1)
+            first = np.argmax(ok, axis=1)
+            t_first = np.clip(t[np.arange(f), first], 0.0, 1.0)
+            on_curve = starts[np.arange(f), first] + t_first[:, None] * d[np.arange(f), first]
+            beyond = current + tail * length
+            nxt = np.where(found[:, None], on_curve, beyond)
+            seg = np.where(found, first, v - 2)
+            t_at = np.where(found, t_first, 1.0)
+        out[:, k + 1] = current = nxt
+    return out
+
+
+# ----------------------------------------------------------------------------- layout
+
+@dataclass(frozen=True)
+class BodyLayout:
+    """What encoding and decoding need to know about one skeleton, computed once.
+
+    Joint indices are the skeleton's; vectors are in metres; ``*_anat`` vectors are in the
+    anatomical frame of the body part they are rigid with (pelvis or chest).
+    """
+
+    skeleton: Skeleton
+    body_map: BodyMap
+    a_pelvis: np.ndarray        # (3, 3): F_pelvis = R_world[pelvis] @ a_pelvis
+    a_chest: np.ndarray         # (3, 3)
+    hips_anat: np.ndarray       # (2, 3) left, right hip relative to the pelvis joint
+    spine_base_anat: np.ndarray  # (3,)
+    neck_base_anat: np.ndarray  # (3,) relative to the chest joint
+    clavicles_anat: np.ndarray  # (2, 3) clavicle joints relative to the chest joint
+    spine_chain: tuple[int, ...]  # joints spine_base .. chest
+    neck_chain: tuple[int, ...]   # joints neck_base .. head
+    spine_lengths: np.ndarray   # (len(spine_chain) - 1,) straight rest distances
+    neck_lengths: np.ndarray
+    clavicle: np.ndarray        # (2,) clavicle joint -> shoulder
+    limb_a: np.ndarray          # (4,) upper segment of left/right arm, left/right leg
+    limb_b: np.ndarray          # (4,) lower segment
+    hand: np.ndarray            # (2,) wrist -> hand point (0 when the hand point is the wrist)
+    foot: np.ndarray            # (2,) ankle -> toe
+    toe: np.ndarray             # (2,) toe -> toe tip (0 without tip)
+    head_top: float             # head -> head top (0 without)
+    leg_scale: float            # standing pelvis height: hip drop + thigh + shank + ankle height
+    points: dict = field(default_factory=dict)  # canonical point -> joint index (with extras)
+    # per joint: index of the point its bone aims at (-1: none), and its rest vector to it
+    aim_target: np.ndarray = None
+    aim_rest: np.ndarray = None
+
+    @property
+    def spine_length(self) -> float:
+        return float(self.spine_lengths.sum())
+
+    @property
+    def neck_length(self) -> float:
+        return float(self.neck_lengths.sum())
+
+
+def _chain(skeleton: Skeleton, top: int, bottom: int) -> tuple[int, ...]:
+    """Joints from ``top`` down to its descendant ``bottom``, both included."""
+    path = [bottom]
+    while path[-1] != top:
+        parent = int(skeleton.parents[path[-1]])
+        if parent < 0:
+            raise ValueError(f"{skeleton.names[bottom]} is not below {skeleton.names[top]}")
+        path.append(parent)
+    return tuple(reversed(path))
+
+
+def _rest_vector(skeleton: Skeleton, a: int, b: int) -> np.ndarray:
+    """Vector from joint ``a`` to its descendant ``b`` in ``a``'s frame with the joints in between
+    at identity, native units."""
+    return skeleton.offsets[list(_chain(skeleton, a, b)[1:])].sum(axis=0)
+
+
+def rest_reference(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray]:
+    """The rest pose as a reference: world positions (J, 3) in metres and identity rotations."""
+    n = skeleton.n_joints
+    return skeleton.rest_positions() * skeleton.scale_to_m, np.broadcast_to(np.eye(3), (n, 3, 3))
+
+
+def _uprightness(positions: np.ndarray, bm: BodyMap) -> np.ndarray:
+    """How upright each pose is, in [-2, 2]: torso and mean thigh direction against world Y."""
+    torso = _normalize(positions[..., bm["neck_base"], :] - positions[..., bm["pelvis"], :])
+    legs = _normalize(positions[..., bm["left_hip"], :] - positions[..., bm["left_ankle"], :]
+                      + positions[..., bm["right_hip"], :] - positions[..., bm["right_ankle"], :])
+    return torso[..., 1] + legs[..., 1]
+
+
+def reference_from_motion(motion: Motion, bm: BodyMap | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The most upright frame of a take as a reference pose: (positions (J, 3) m, rotations (J, 3, 3))."""
+    bm = bm or find_body_map(motion.skeleton)
+    positions, rotations = forward_kinematics(motion)
+    best = int(np.argmax(_uprightness(positions, bm)))
+    return positions[best], rotations[best]
+
+
+def layout_of(skeleton: Skeleton, body_map: BodyMap | None = None,
+              reference: tuple[np.ndarray, np.ndarray] | None = None,
+              reference_motion: Motion | None = None) -> BodyLayout:
+    """Measure a skeleton for encoding/decoding.
+
+    The anatomical frames are aligned on a standing reference pose: ``reference`` (positions,
+    rotations) if given; else the rest pose if it stands upright; else the most upright frame of
+    ``reference_motion``. Raises ValueError if none of these is usable.
+    """
+    bm = body_map or find_body_map(skeleton)
+    if reference is None:
+        rest = rest_reference(skeleton)
+        if _uprightness(rest[0], bm) > 1.8:
+            reference = rest
+        elif reference_motion is not None:
+            reference = reference_from_motion(reference_motion, bm)
+        else:
+            raise ValueError(f"the rest pose of {skeleton.name or 'this skeleton'} is not upright; "
+                             "give a reference pose or a motion of it")
+    ref_p, ref_r = reference
+    s = skeleton.scale_to_m
+    j = bm.__getitem__
+
+    f_pelvis = anatomical_frame(ref_p[j("left_hip")] - ref_p[j("right_hip")])
+    f_chest = anatomical_frame(ref_p[j("left_shoulder")] - ref_p[j("right_shoulder")])
+    a_pelvis = ref_r[j("pelvis")].T @ f_pelvis
+    a_chest = ref_r[j("chest")].T @ f_chest
+
+    def anat(align, origin, point):
+        # a rest vector in the origin joint's frame, seen in the anatomical frame F = R @ align
+        return align.T @ _rest_vector(skeleton, j(origin), j(point)) * s
+
+    def dist(a: str, b: str) -> float:
+        return float(np.linalg.norm(_rest_vector(skeleton, j(a), j(b)))) * s
+
+    def chain_lengths(chain):
+        return np.array([np.linalg.norm(skeleton.offsets[c]) * s for c in chain[1:]])
+
+    spine_chain = _chain(skeleton, j("spine_base"), j("chest"))
+    neck_chain = _chain(skeleton, j("neck_base"), j("head"))
+    morph = measure(skeleton, bm)
+    has = bm.__contains__
+    layout = BodyLayout(
+        skeleton=skeleton, body_map=bm, a_pelvis=a_pelvis, a_chest=a_chest,
+        hips_anat=np.stack([anat(a_pelvis, "pelvis", f"{side}_hip") for side in SIDES]),
+        spine_base_anat=anat(a_pelvis, "pelvis", "spine_base"),
+        neck_base_anat=anat(a_chest, "chest", "neck_base"),
+        clavicles_anat=np.stack([anat(a_chest, "chest", f"{side}_clavicle") for side in SIDES]),
+        spine_chain=spine_chain, neck_chain=neck_chain,
+        spine_lengths=chain_lengths(spine_chain), neck_lengths=chain_lengths(neck_chain),
+        clavicle=np.array([dist(f"{side}_clavicle", f"{side}_shoulder") for side in SIDES]),
+        limb_a=np.array([dist(f"{side}_shoulder", f"{side}_elbow") for side in SIDES]
+                        + [dist(f"{side}_hip", f"{side}_knee") for side in SIDES]),
+        limb_b=np.array([dist(f"{side}_elbow", f"{side}_wrist") for side in SIDES]
+                        + [dist(f"{side}_knee", f"{side}_ankle") for side in SIDES]),
+        hand=np.array([dist(f"{side}_wrist", f"{side}_hand") for side in SIDES]),
+        foot=np.array([dist(f"{side}_ankle", f"{side}_toe") for side in SIDES]),
+        toe=np.array([dist(f"{side}_toe", f"{side}_toe_tip") if has(f"{side}_toe_tip") else 0.0
+                      for side in SIDES]),
+        head_top=dist("head", "head_top") if has("head_top") else 0.0,
+        leg_scale=float(morph.hip_drop + morph.thigh + morph.shank + morph.ankle_height),
+        points={p: bm[p] for p in bm},
+    )
+    aim_target, aim_rest = _aims(skeleton, layout)
+    object.__setattr__(layout, "aim_target", aim_target)
+    object.__setattr__(layout, "aim_rest", aim_rest)
+    return layout
+
+
+def _aims(skeleton: Skeleton, layout: BodyLayout) -> tuple[np.ndarray, np.ndarray]:
+    """For each joint that drives a canonical segment: the joint whose decoded position its bone
+    must point at, and the rest vector to it (joint frame, metres)."""
+    bm = layout.body_map
+    target = np.full(skeleton.n_joints, -1, dtype=np.int64)
+    rest = np.zeros((skeleton.n_joints, 3))
+    pairs = list(zip(layout.spine_chain[:-1], layout.spine_chain[1:]))
+    pairs += list(zip(layout.neck_chain[:-1], layout.neck_chain[1:]))
+    for side in SIDES:
+        pairs += [(bm[f"{side}_clavicle"], bm[f"{side}_shoulder"]),
+                  (bm[f"{side}_shoulder"], bm[f"{side}_elbow"]),
+                  (bm[f"{side}_elbow"], bm[f"{side}_wrist"]),
+                  (bm[f"{side}_wrist"], bm[f"{side}_hand"]),
+                  (bm[f"{side}_hip"], bm[f"{side}_knee"]),
+                  (bm[f"{side}_knee"], bm[f"{side}_ankle"]),
+                  (bm[f"{side}_ankle"], bm[f"{side}_toe"])]
+        if f"{side}_toe_tip" in bm:
+            pairs.append((bm[f"{side}_toe"], bm[f"{side}_toe_tip"]))
+    if "head_top" in bm:
+        pairs.append((bm["head"], bm["head_top"]))
+    for a, b in pairs:
+        if a == b or a in (bm["pelvis"], bm["chest"]):
+            continue
+        vec = _rest_vector(skeleton, a, b) * skeleton.scale_to_m
+        if np.linalg.norm(vec) > 1e-9:
+            target[a], rest[a] = b, vec
+    return target, rest
+
+
+# ----------------------------------------------------------------------------- representation
+
+@dataclass
+class MIClip:
+    """Morphology-independent frames of a clip (leading axis F). Arrays:
+
+    ``root`` (F, 3) pelvis position / leg_scale; ``pelvis`` (F, 3, 3) pelvis frame in the world;
+    ``chest`` (F, 3, 3) chest frame in the pelvis frame; ``spine`` (F, Vs, 3) and ``neck``
+    (F, Vn, 3) normalized chain polylines; ``clavicle``, ``hand``, ``foot``, ``toe`` (F, 2, 3)
+    unit directions (left, right); ``head_top`` (F, 3); ``limb_n`` (F, 4, 3) and ``swivel`` (F, 4)
+    for left arm, right arm, left leg, right leg.
+    """
+
+    root: np.ndarray
+    pelvis: np.ndarray
+    chest: np.ndarray
+    spine: np.ndarray
+    neck: np.ndarray
+    clavicle: np.ndarray
+    limb_n: np.ndarray
+    swivel: np.ndarray
+    hand: np.ndarray
+    foot: np.ndarray
+    toe: np.ndarray
+    head_top: np.ndarray
+    fps: float = 120.0
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.root.shape[0])
+
+    def frames(self, index) -> "MIClip":
+        """A sub-clip (slice or index array), arrays shared where NumPy allows."""
+        fields = {k: getattr(self, k)[index] for k in _ARRAY_FIELDS}
+        return MIClip(**fields, fps=self.fps)
+
+
+_ARRAY_FIELDS = ("root", "pelvis", "chest", "spine", "neck", "clavicle", "limb_n", "swivel",
+                 "hand", "foot", "toe", "head_top")
+
+
+def _unit_or_zero(v: np.ndarray, length: np.ndarray) -> np.ndarray:
+    safe = np.where(length > 0, length, 1.0)
+    return np.where((length > 0)[..., None], v / safe[..., None], 0.0)
+
+
+def encode_positions(layout: BodyLayout, positions: np.ndarray, rotations: np.ndarray,
+                     fps: float = 120.0) -> MIClip:
+    """Encode world positions ``(F, J, 3)`` (m) and world rotations ``(F, J, 3, 3)`` of ``layout``'s
+    skeleton (e.g. from :func:`motion.fk.forward_kinematics`)."""
+    p = positions
+    j = layout.points
+    f_pelvis = rotations[:, j["pelvis"]] @ layout.a_pelvis
+    f_chest = rotations[:, j["chest"]] @ layout.a_chest
+    chest_rel = np.swapaxes(f_pelvis, -1, -2) @ f_chest
+
+    def in_frame(frame, v):
+        return _apply_t(frame[:, None], v)
+
+    spine_pts = in_frame(f_pelvis, p[:, list(layout.spine_chain)] - p[:, [layout.spine_chain[0]]])
+    neck_pts = in_frame(f_chest, p[:, list(layout.neck_chain)] - p[:, [layout.neck_chain[0]]])
+    spine = spine_pts / max(layout.spine_length, 1e-9)
+    neck = neck_pts / max(layout.neck_length, 1e-9)
+
+    def side_points(name):
+        return p[:, [j[f"left_{name}"], j[f"right_{name}"]]]
+
+    clavicle = in_frame(f_chest, side_points("shoulder") - side_points("clavicle")) / \
+        np.maximum(layout.clavicle, 1e-9)[:, None]
+    hand = _unit_or_zero(in_frame(f_chest, side_points("hand") - side_points("wrist")), layout.hand)
+    foot = _unit_or_zero(in_frame(f_pelvis, side_points("toe") - side_points("ankle")), layout.foot)
+    if layout.toe.any():
+        tips = np.stack([p[:, j.get(f"{s}_toe_tip", j[f"{s}_toe"])] for s in SIDES], axis=1)
+        toe = _unit_or_zero(in_frame(f_pelvis, tips - side_points("toe")), layout.toe)
+    else:
+        toe = np.zeros_like(foot)
+    if layout.head_top > 0:
+        head_top = _apply_t(f_chest, p[:, j["head_top"]] - p[:, j["head"]]) / layout.head_top
+    else:
+        head_top = np.zeros((p.shape[0], 3))
+
+    frames = np.stack([f_chest, f_chest, f_pelvis, f_pelvis], axis=1)
+    p0 = np.concatenate([side_points("shoulder"), side_points("hip")], axis=1)
+    p1 = np.concatenate([side_points("elbow"), side_points("knee")], axis=1)
+    p2 = np.concatenate([side_points("wrist"), side_points("ankle")], axis=1)
+    origin = p0
+    limb_n, swivel = limb_encode(np.zeros_like(p0), _apply_t(frames, p1 - origin),
+                                 _apply_t(frames, p2 - origin), layout.limb_a + layout.limb_b)
+    return MIClip(root=p[:, j["pelvis"]] / layout.leg_scale, pelvis=f_pelvis, chest=chest_rel,
+                  spine=spine, neck=neck, clavicle=clavicle, limb_n=limb_n, swivel=swivel,
+                  hand=hand, foot=foot, toe=toe, head_top=head_top, fps=fps)
+
+
+def encode(motion: Motion, layout: BodyLayout | None = None) -> MIClip:
+    """Encode a whole motion (forward kinematics of the actor, then :func:`encode_positions`)."""
+    layout = layout or layout_of(motion.skeleton, reference_motion=motion)
+    positions, rotations = forward_kinematics(motion)
+    return encode_positions(layout, positions, rotations, fps=motion.fps)
+
+
+# ----------------------------------------------------------------------------- decoding
+
+@dataclass
+class Decoded:
+    """A clip decoded onto a skeleton: world positions ``(F, J, 3)`` (m), world and local
+    rotations ``(F, J, 3, 3)``, local translations ``(F, J, 3)`` in the skeleton's native units."""
+
+    layout: BodyLayout
+    positions: np.ndarray
+    world_rotations: np.ndarray
+    rotations: np.ndarray
+    translations: np.ndarray
+
+    def to_motion(self, fps: float, source: str = "") -> Motion:
+        """The decoded frames as a :class:`Motion` of the target skeleton (e.g. to write BVH)."""
+        return Motion(self.layout.skeleton, fps, self.rotations, self.translations, source=source)
+
+
+def canonical_targets(layout: BodyLayout, clip: MIClip) -> dict[int, np.ndarray]:
+    """World positions ``(F, 3)`` of the points each aimed joint must reach, keyed by joint index,
+    plus the pelvis and chest frames under keys ``"pelvis_frame"``/``"chest_frame"``."""
+    j = layout.points
+    f_pelvis = clip.pelvis
+    f_chest = f_pelvis @ clip.chest
+    root = clip.root * layout.leg_scale
+    out: dict = {j["pelvis"]: root, "pelvis_frame": f_pelvis, "chest_frame": f_chest}
+
+    spine_start = root + _apply(f_pelvis, layout.spine_base_anat)
+    curve = spine_start[:, None] + _apply(f_pelvis[:, None], clip.spine * layout.spine_length)
+    spine = chain_walk(curve, layout.spine_lengths)
+    for k, joint in enumerate(layout.spine_chain):
+        out[joint] = spine[:, k]
+    chest = spine[:, -1]
+
+    neck_start = chest + _apply(f_chest, layout.neck_base_anat)
+    curve = neck_start[:, None] + _apply(f_chest[:, None], clip.neck * layout.neck_length)
+    neck = chain_walk(curve, layout.neck_lengths)
+    for k, joint in enumerate(layout.neck_chain):
+        out[joint] = neck[:, k]
+    if layout.head_top > 0:
+        out[j["head_top"]] = neck[:, -1] + _apply(f_chest, clip.head_top) * layout.head_top
+
+    clav_start = chest[:, None] + _apply(f_chest[:, None], layout.clavicles_anat)
+    shoulders = clav_start + _apply(f_chest[:, None], clip.clavicle) * layout.clavicle[:, None]
+    hips = root[:, None] + _apply(f_pelvis[:, None], layout.hips_anat)
+    frames = np.stack([f_chest, f_chest, f_pelvis, f_pelvis], axis=1)
+    p0 = np.concatenate([shoulders, hips], axis=1)
+    p1, p2 = limb_decode(np.zeros_like(p0), clip.limb_n, clip.swivel, layout.limb_a, layout.limb_b)
+    p1 = p0 + _apply(frames, p1)
+    p2 = p0 + _apply(frames, p2)
+    for s, side in enumerate(SIDES):
+        out[j[f"{side}_clavicle"]] = clav_start[:, s]
+        for point, array, limb in (("shoulder", p0, s), ("elbow", p1, s), ("wrist", p2, s),
+                                   ("hip", p0, 2 + s), ("knee", p1, 2 + s), ("ankle", p2, 2 + s)):
+            out[j[f"{side}_{point}"]] = array[:, limb]
+        wrist, ankle = p2[:, s], p2[:, 2 + s]
+        out[j[f"{side}_hand"]] = wrist + _apply(f_chest, clip.hand[:, s]) * layout.hand[s]
+        toe = ankle + _apply(f_pelvis, clip.foot[:, s]) * layout.foot[s]
+        out[j[f"{side}_toe"]] = toe
+        if layout.toe[s] > 0:
+            out[j[f"{side}_toe_tip"]] = toe + _apply(f_pelvis, clip.toe[:, s]) * layout.toe[s]
+    return out
+
+
+def decode(layout: BodyLayout, clip: MIClip) -> Decoded:
+    """Decode a clip onto ``layout``'s skeleton: positions, world and local rotations, translations.
+
+    Bones keep the skeleton's lengths exactly (positions come from forward kinematics of the
+    rotations); canonical points land on the analytic targets of :func:`canonical_targets`.
+    """
+    skeleton = layout.skeleton
+    targets = canonical_targets(layout, clip)
+    f = clip.n_frames
+    n = skeleton.n_joints
+    s = skeleton.scale_to_m
+    pelvis, chest = layout.points["pelvis"], layout.points["chest"]
+    identity = np.broadcast_to(np.eye(3), (f, 3, 3))
+    world_r: list[np.ndarray] = [identity] * n
+    world_p: list[np.ndarray] = [np.zeros((f, 3))] * n
+    local_r: list[np.ndarray] = [identity] * n
+    local_t = np.repeat(skeleton.offsets[None], f, axis=0)
+    offsets_m = skeleton.offsets * s
+    for joint in range(n):
+        parent = skeleton.parents[joint]
+        parent_r = world_r[parent] if parent >= 0 else identity
+        parent_p = world_p[parent] if parent >= 0 else np.zeros((f, 3))
+        if joint == pelvis:
+            # the pelvis goes where the representation says, whatever sits above it
+            world_p[joint] = targets[pelvis]
+            local_t[:, joint] = _apply_t(parent_r, targets[pelvis] - parent_p) / s
+        else:
+            world_p[joint] = parent_p + _apply(parent_r, offsets_m[joint])
+        if joint in (pelvis, chest):
+            frame, align = ((targets["pelvis_frame"], layout.a_pelvis) if joint == pelvis
+                            else (targets["chest_frame"], layout.a_chest))
+            world_r[joint] = frame @ align.T
+            local_r[joint] = np.swapaxes(parent_r, -1, -2) @ world_r[joint]
+        elif layout.aim_target[joint] >= 0:
+            # aim in the parent's frame: the rest vector is where the bone points at identity
+            want = _apply_t(parent_r, targets[layout.aim_target[joint]] - world_p[joint])
+            rest = layout.aim_rest[joint] / np.linalg.norm(layout.aim_rest[joint])
+            local_r[joint] = swing(np.broadcast_to(rest, want.shape), _normalize(want))
+            world_r[joint] = parent_r @ local_r[joint]
+        else:
+            world_r[joint] = parent_r
+    world_p = np.stack(world_p, axis=1)
+    world_r = np.stack(world_r, axis=1)
+    local_r = np.stack(local_r, axis=1)
+    return Decoded(layout, world_p, world_r, local_r, local_t)
+
+
+# ----------------------------------------------------------------------------- one pose, plain floats
+
+def pack(clip: MIClip) -> np.ndarray:
+    """All fields of every frame in one row, ``(F, D)``, in :data:`_ARRAY_FIELDS` order (matrices
+    row-major), for the plain-float per-frame decoder."""
+    return np.concatenate([getattr(clip, k).reshape(clip.n_frames, -1) for k in _ARRAY_FIELDS], axis=1)
+
+
+def _mv(m, x, y, z):
+    """Row-major 3x3 ``m`` (9 floats) times (x, y, z)."""
+    return (m[0] * x + m[1] * y + m[2] * z, m[3] * x + m[4] * y + m[5] * z, m[6] * x + m[7] * y + m[8] * z)
+
+
+def _mm(a, b):
+    """Row-major 3x3 product of 9-float sequences."""
+    return (a[0] * b[0] + a[1] * b[3] + a[2] * b[6], a[0] * b[1] + a[1] * b[4] + a[2] * b[7],
+            a[0] * b[2] + a[1] * b[5] + a[2] * b[8], a[3] * b[0] + a[4] * b[3] + a[5] * b[6],
+            a[3] * b[1] + a[4] * b[4] + a[5] * b[7], a[3] * b[2] + a[4] * b[5] + a[5] * b[8],
+            a[6] * b[0] + a[7] * b[3] + a[8] * b[6], a[6] * b[1] + a[7] * b[4] + a[8] * b[7],
+            a[6] * b[2] + a[7] * b[5] + a[8] * b[8])
+
+
+def _add(o, m, x, y, z, scale=1.0):
+    """``o + scale * m @ (x, y, z)``."""
+    return (o[0] + scale * (m[0] * x + m[1] * y + m[2] * z), o[1] + scale * (m[3] * x + m[4] * y + m[5] * z),
+            o[2] + scale * (m[6] * x + m[7] * y + m[8] * z))
+
+
+def _walk(start, m, row, first, count, scale, lengths):
+    """:func:`chain_walk` for one pose: curve vertices ``start + scale * m @ row[first:first+3k]``."""
+    curve = [start] + [_add(start, m, row[i], row[i + 1], row[i + 2], scale)
+                       for i in range(first + 3, first + 3 * count, 3)]
+    out = [start]
+    cx, cy, cz = start
+    seg, t_at = 0, 0.0
+    nseg = len(curve) - 1
+    for length in lengths:
+        if length <= 0.0 or nseg < 1:
+            out.append((cx, cy, cz))
+            continue
+        found = False
+        for s in range(seg, nseg):
+            ax, ay, az = curve[s]
+            bx, by, bz = curve[s + 1]
+            dx, dy, dz = bx - ax, by - ay, bz - az
+            aa = dx * dx + dy * dy + dz * dz
+            if aa <= 0.0:
+                continue
+            fx, fy, fz = ax - cx, ay - cy, az - cz
+            bb = 2.0 * (fx * dx + fy * dy + fz * dz)
+            disc = bb * bb - 4.0 * aa * (fx * fx + fy * fy + fz * fz - length * length)
+            if disc < 0.0:
+                continue
+            t = (-bb + math.sqrt(disc)) / (2.0 * aa)
+            if (t_at - 1e-12 if s == seg else 0.0) <= t <= 1.0 + 1e-9:
+                t = min(max(t, 0.0), 1.0)
+                cx, cy, cz = ax + t * dx, ay + t * dy, az + t * dz
+                seg, t_at, found = s, t, True
+                break
+        if not found:
+            (ax, ay, az), (bx, by, bz) = curve[-2], curve[-1]
+            dx, dy, dz = bx - ax, by - ay, bz - az
+            norm = max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-12)
+            cx, cy, cz = cx + dx / norm * length, cy + dy / norm * length, cz + dz / norm * length
+            seg, t_at = nseg - 1, 1.0
+        out.append((cx, cy, cz))
+    return out
+
+
+class PoseDecoder:
+    """Decode single poses onto one skeleton in plain floats, for the per-frame path.
+
+    :meth:`positions` returns the world positions (metres) of the canonical points -- on a
+    character built of canonical joints, every joint -- with no NumPy call per frame except one
+    ``tolist``. Same maths as :func:`canonical_targets` (tests check they agree).
+    """
+
+    def __init__(self, layout: BodyLayout, n_spine: int | None = None, n_neck: int | None = None):
+        self.layout = layout
+        self.leg_scale = layout.leg_scale
+        self.spine_base = tuple(layout.spine_base_anat.tolist())
+        self.neck_base = tuple(layout.neck_base_anat.tolist())
+        self.clav = [tuple(v) for v in layout.clavicles_anat.tolist()]
+        self.hips = [tuple(v) for v in layout.hips_anat.tolist()]
+        self.spine_lengths = layout.spine_lengths.tolist()
+        self.neck_lengths = layout.neck_lengths.tolist()
+        self.spine_length, self.neck_length = layout.spine_length, layout.neck_length
+        self.clavicle = layout.clavicle.tolist()
+        self.a, self.b = layout.limb_a.tolist(), layout.limb_b.tolist()
+        self.hand, self.foot, self.toe = layout.hand.tolist(), layout.foot.tolist(), layout.toe.tolist()
+        self.head_top = layout.head_top
+        p = layout.points
+        self.spine_joints, self.neck_joints = layout.spine_chain, layout.neck_chain
+        self.side_joints = [tuple(p[f"{side}_{name}"] for name in
+                                  ("clavicle", "shoulder", "elbow", "wrist", "hand", "hip", "knee", "ankle", "toe"))
+                            for side in SIDES]
+        self.toe_tips = [p.get(f"{side}_toe_tip", -1) for side in SIDES]
+        self.head_top_joint = p.get("head_top", -1)
+        self.pelvis = p["pelvis"]
+        self.primary = [tuple(v) for v in _SWIVEL_PRIMARY.tolist()]
+        self.fallback = [tuple(v) for v in _SWIVEL_FALLBACK.tolist()]
+        self.min_length = [max(abs(a - b), 1e-9) for a, b in zip(self.a, self.b)]
+        self._packed: tuple[int, np.ndarray] | None = None
+
+    def _limb(self, k, p0, m, nx, ny, nz, swivel):
+        """One limb in plain floats: (middle joint, end joint) world positions; see :func:`limb_decode`."""
+        a, b = self.a[k], self.b[k]
+        ab = a + b
+        dx, dy, dz = nx * ab, ny * ab, nz * ab
+        norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if norm > 1e-12:
+            ux, uy, uz = dx / norm, dy / norm, dz / norm
+        else:
+            ux = uy = uz = 0.0
+        lo = self.min_length[k]
+        length = lo if norm < lo else (ab if norm > ab else norm)
+        cos_a = (a * a + length * length - b * b) / (2 * a * length)
+        cos_a = -1.0 if cos_a < -1.0 else (1.0 if cos_a > 1.0 else cos_a)
+        sin_a = math.sqrt(1.0 - cos_a * cos_a)
+        rx, ry, rz = self.primary[k]
+        dot = rx * ux + ry * uy + rz * uz
+        px, py, pz = rx - dot * ux, ry - dot * uy, rz - dot * uz
+        pn = math.sqrt(px * px + py * py + pz * pz)
+        if pn < _SWIVEL_MIN_PERP:
+            rx, ry, rz = self.fallback[k]
+            dot = rx * ux + ry * uy + rz * uz
+            px, py, pz = rx - dot * ux, ry - dot * uy, rz - dot * uz
+            pn = math.sqrt(px * px + py * py + pz * pz)
+        pn = pn if pn > 1e-12 else 1e-12
+        px, py, pz = px / pn, py / pn, pz / pn
+        cs, sn = math.cos(swivel), math.sin(swivel)
+        ac, asn = a * cos_a, a * sin_a
+        # middle joint in the parent frame: a cos(alpha) u + a sin(alpha) (cos r + sin (u x r))
+        ex = ac * ux + asn * (cs * px + sn * (uy * pz - uz * py))
+        ey = ac * uy + asn * (cs * py + sn * (uz * px - ux * pz))
+        ez = ac * uz + asn * (cs * pz + sn * (ux * py - uy * px))
+        ox, oy, oz = p0
+        m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
+        ux, uy, uz = ux * length, uy * length, uz * length
+        return ((ox + m0 * ex + m1 * ey + m2 * ez, oy + m3 * ex + m4 * ey + m5 * ez, oz + m6 * ex + m7 * ey + m8 * ez),
+                (ox + m0 * ux + m1 * uy + m2 * uz, oy + m3 * ux + m4 * uy + m5 * uz, oz + m6 * ux + m7 * uy + m8 * uz))
+
+    def row(self, clip: MIClip, frame: int) -> list[float]:
+        """The packed floats of one frame (the clip is packed once and cached)."""
+        if self._packed is None or self._packed[0] != id(clip):
+            self._packed = (id(clip), pack(clip))
+        return self._packed[1][frame].tolist()
+
+    def positions(self, clip: MIClip, frame: int) -> dict[int, tuple[float, float, float]]:
+        """Canonical joint index -> world position (m) for one frame of ``clip``."""
+        return self.positions_from_row(self.row(clip, frame), clip.spine.shape[1], clip.neck.shape[1])
+
+    def positions_from_row(self, r: list[float], n_spine: int, n_neck: int) -> dict[int, tuple]:
+        """Canonical joint index -> world position (m) from one packed frame ``r`` (see :func:`pack`)."""
+        ls = self.leg_scale
+        root = (r[0] * ls, r[1] * ls, r[2] * ls)
+        fp = r[3:12]
+        fc = _mm(fp, r[12:21])
+        p0, p1, p2, p3, p4, p5, p6, p7, p8 = fp
+        c0, c1, c2, c3, c4, c5, c6, c7, c8 = fc
+        i = 21
+        out = {self.pelvis: root}
+        spine = _walk(_add(root, fp, *self.spine_base), fp, r, i, n_spine, self.spine_length, self.spine_lengths)
+        i += 3 * n_spine
+        out.update(zip(self.spine_joints, spine))
+        chest = spine[-1]
+        neck = _walk(_add(chest, fc, *self.neck_base), fc, r, i, n_neck, self.neck_length, self.neck_lengths)
+        i += 3 * n_neck
+        out.update(zip(self.neck_joints, neck))
+        if self.head_top_joint >= 0:
+            h = i + 40
+            out[self.head_top_joint] = _add(neck[-1], fc, r[h], r[h + 1], r[h + 2], self.head_top)
+        kx, ky, kz = chest
+        rx, ry, rz = root
+        for s in (0, 1):
+            j_clav, j_sh, j_el, j_wr, j_hand, j_hip, j_kn, j_an, j_toe = self.side_joints[s]
+            x, y, z = self.clav[s]
+            start = (kx + c0 * x + c1 * y + c2 * z, ky + c3 * x + c4 * y + c5 * z, kz + c6 * x + c7 * y + c8 * z)
+            c, ln = i + 3 * s, self.clavicle[s]
+            x, y, z = r[c] * ln, r[c + 1] * ln, r[c + 2] * ln
+            shoulder = (start[0] + c0 * x + c1 * y + c2 * z, start[1] + c3 * x + c4 * y + c5 * z,
+                        start[2] + c6 * x + c7 * y + c8 * z)
+            arm, leg = i + 6 + 3 * s, i + 12 + 3 * s
+            elbow, wrist = self._limb(s, shoulder, fc, r[arm], r[arm + 1], r[arm + 2], r[i + 18 + s])
+            x, y, z = self.hips[s]
+            hip = (rx + p0 * x + p1 * y + p2 * z, ry + p3 * x + p4 * y + p5 * z, rz + p6 * x + p7 * y + p8 * z)
+            knee, ankle = self._limb(2 + s, hip, fp, r[leg], r[leg + 1], r[leg + 2], r[i + 20 + s])
+            h, ln = i + 22 + 3 * s, self.hand[s]
+            x, y, z = r[h] * ln, r[h + 1] * ln, r[h + 2] * ln
+            out[j_hand] = (wrist[0] + c0 * x + c1 * y + c2 * z, wrist[1] + c3 * x + c4 * y + c5 * z,
+                           wrist[2] + c6 * x + c7 * y + c8 * z)
+            f_, ln = i + 28 + 3 * s, self.foot[s]
+            x, y, z = r[f_] * ln, r[f_ + 1] * ln, r[f_ + 2] * ln
+            toe_p = (ankle[0] + p0 * x + p1 * y + p2 * z, ankle[1] + p3 * x + p4 * y + p5 * z,
+                     ankle[2] + p6 * x + p7 * y + p8 * z)
+            out[j_clav], out[j_sh], out[j_el], out[j_wr] = start, shoulder, elbow, wrist
+            out[j_hip], out[j_kn], out[j_an], out[j_toe] = hip, knee, ankle, toe_p
+            if self.toe_tips[s] >= 0:
+                t, ln = i + 34 + 3 * s, self.toe[s]
+                x, y, z = r[t] * ln, r[t + 1] * ln, r[t + 2] * ln
+                out[self.toe_tips[s]] = (toe_p[0] + p0 * x + p1 * y + p2 * z, toe_p[1] + p3 * x + p4 * y + p5 * z,
+                                         toe_p[2] + p6 * x + p7 * y + p8 * z)
+        return out
