@@ -228,9 +228,14 @@ class BodyLayout:
     head_top: float             # head -> head top (0 without)
     leg_scale: float            # standing pelvis height: hip drop + thigh + shank + ankle height
     points: dict = field(default_factory=dict)  # canonical point -> joint index (with extras)
-    # per joint: index of the point its bone aims at (-1: none), and its rest vector to it
+    # the joints whose bone is aimed at a decoded point: joint, target joint, rest direction in
+    # the joint's frame, the body frame its twist follows (0 pelvis, 1 chest) and the joint's
+    # rotation in that body frame at the reference pose
+    aimed: np.ndarray = None
     aim_target: np.ndarray = None
     aim_rest: np.ndarray = None
+    aim_body: np.ndarray = None
+    aim_align: np.ndarray = None
 
     @property
     def spine_length(self) -> float:
@@ -343,39 +348,47 @@ def layout_of(skeleton: Skeleton, body_map: BodyMap | None = None,
         leg_scale=float(morph.hip_drop + morph.thigh + morph.shank + morph.ankle_height),
         points={p: bm[p] for p in bm},
     )
-    aim_target, aim_rest = _aims(skeleton, layout)
-    object.__setattr__(layout, "aim_target", aim_target)
-    object.__setattr__(layout, "aim_rest", aim_rest)
+    aimed, aim_target, aim_rest, aim_body = _aims(skeleton, layout)
+    body_joint = np.array([j("pelvis"), j("chest")])[aim_body]
+    body_align = np.stack([a_pelvis, a_chest])[aim_body]
+    # C = F_body_ref^T R_ref = A^T R_ref[body]^T R_ref[joint]
+    aim_align = np.swapaxes(body_align, -1, -2) @ np.swapaxes(ref_r[body_joint], -1, -2) @ ref_r[aimed]
+    for name, value in (("aimed", aimed), ("aim_target", aim_target), ("aim_rest", aim_rest),
+                        ("aim_body", aim_body), ("aim_align", aim_align)):
+        object.__setattr__(layout, name, value)
     return layout
 
 
-def _aims(skeleton: Skeleton, layout: BodyLayout) -> tuple[np.ndarray, np.ndarray]:
-    """For each joint that drives a canonical segment: the joint whose decoded position its bone
-    must point at, and the rest vector to it (joint frame, metres)."""
+def _aims(skeleton: Skeleton, layout: BodyLayout):
+    """The joints that drive a canonical segment, with the joint whose decoded position their bone
+    must point at, the unit rest direction to it (joint frame) and the body whose frame their twist
+    follows (0 pelvis: spine and legs; 1 chest: neck, clavicles, arms)."""
     bm = layout.body_map
-    target = np.full(skeleton.n_joints, -1, dtype=np.int64)
-    rest = np.zeros((skeleton.n_joints, 3))
-    pairs = list(zip(layout.spine_chain[:-1], layout.spine_chain[1:]))
-    pairs += list(zip(layout.neck_chain[:-1], layout.neck_chain[1:]))
+    pelvis_side = list(zip(layout.spine_chain[:-1], layout.spine_chain[1:]))
+    chest_side = list(zip(layout.neck_chain[:-1], layout.neck_chain[1:]))
     for side in SIDES:
-        pairs += [(bm[f"{side}_clavicle"], bm[f"{side}_shoulder"]),
-                  (bm[f"{side}_shoulder"], bm[f"{side}_elbow"]),
-                  (bm[f"{side}_elbow"], bm[f"{side}_wrist"]),
-                  (bm[f"{side}_wrist"], bm[f"{side}_hand"]),
-                  (bm[f"{side}_hip"], bm[f"{side}_knee"]),
-                  (bm[f"{side}_knee"], bm[f"{side}_ankle"]),
-                  (bm[f"{side}_ankle"], bm[f"{side}_toe"])]
+        chest_side += [(bm[f"{side}_clavicle"], bm[f"{side}_shoulder"]),
+                       (bm[f"{side}_shoulder"], bm[f"{side}_elbow"]),
+                       (bm[f"{side}_elbow"], bm[f"{side}_wrist"]),
+                       (bm[f"{side}_wrist"], bm[f"{side}_hand"])]
+        pelvis_side += [(bm[f"{side}_hip"], bm[f"{side}_knee"]),
+                        (bm[f"{side}_knee"], bm[f"{side}_ankle"]),
+                        (bm[f"{side}_ankle"], bm[f"{side}_toe"])]
         if f"{side}_toe_tip" in bm:
-            pairs.append((bm[f"{side}_toe"], bm[f"{side}_toe_tip"]))
+            pelvis_side.append((bm[f"{side}_toe"], bm[f"{side}_toe_tip"]))
     if "head_top" in bm:
-        pairs.append((bm["head"], bm["head_top"]))
-    for a, b in pairs:
-        if a == b or a in (bm["pelvis"], bm["chest"]):
-            continue
-        vec = _rest_vector(skeleton, a, b) * skeleton.scale_to_m
-        if np.linalg.norm(vec) > 1e-9:
-            target[a], rest[a] = b, vec
-    return target, rest
+        chest_side.append((bm["head"], bm["head_top"]))
+    aimed, targets, rests, bodies = [], [], [], []
+    for body, pairs in ((0, pelvis_side), (1, chest_side)):
+        for a, b in pairs:
+            if a == b or a in (bm["pelvis"], bm["chest"]) or a in aimed:
+                continue
+            vec = _rest_vector(skeleton, a, b)
+            norm = np.linalg.norm(vec)
+            if norm > 1e-12:
+                aimed.append(a), targets.append(b), rests.append(vec / norm), bodies.append(body)
+    return (np.array(aimed, dtype=np.int64), np.array(targets, dtype=np.int64),
+            np.array(rests).reshape(-1, 3), np.array(bodies, dtype=np.int64))
 
 
 # ----------------------------------------------------------------------------- representation
@@ -483,16 +496,19 @@ def encode(motion: Motion, layout: BodyLayout | None = None) -> MIClip:
 @dataclass
 class Decoded:
     """A clip decoded onto a skeleton: world positions ``(F, J, 3)`` (m), world and local
-    rotations ``(F, J, 3, 3)``, local translations ``(F, J, 3)`` in the skeleton's native units."""
+    rotations ``(F, J, 3, 3)``, local translations ``(F, J, 3)`` in the skeleton's native units
+    (rotations and translations are None for a positions-only decode)."""
 
     layout: BodyLayout
     positions: np.ndarray
-    world_rotations: np.ndarray
-    rotations: np.ndarray
-    translations: np.ndarray
+    world_rotations: np.ndarray | None
+    rotations: np.ndarray | None
+    translations: np.ndarray | None
 
     def to_motion(self, fps: float, source: str = "") -> Motion:
         """The decoded frames as a :class:`Motion` of the target skeleton (e.g. to write BVH)."""
+        if self.rotations is None:
+            raise ValueError("decoded without rotations; decode(..., rotations=True) to make a Motion")
         return Motion(self.layout.skeleton, fps, self.rotations, self.translations, source=source)
 
 
@@ -542,50 +558,60 @@ def canonical_targets(layout: BodyLayout, clip: MIClip) -> dict[int, np.ndarray]
     return out
 
 
-def decode(layout: BodyLayout, clip: MIClip) -> Decoded:
+def decode(layout: BodyLayout, clip: MIClip, *, rotations: bool = True) -> Decoded:
     """Decode a clip onto ``layout``'s skeleton: positions, world and local rotations, translations.
 
-    Bones keep the skeleton's lengths exactly (positions come from forward kinematics of the
-    rotations); canonical points land on the analytic targets of :func:`canonical_targets`.
+    Canonical points land on the analytic targets of :func:`canonical_targets` (which keep every
+    bone at the skeleton's length); the other joints follow their parents rigidly. With
+    ``rotations=False`` only positions are computed when the skeleton has no other joints (a
+    library character), which is what drawing and retrieval need; rotations are then None.
     """
     skeleton = layout.skeleton
     targets = canonical_targets(layout, clip)
-    f = clip.n_frames
-    n = skeleton.n_joints
+    f, n = clip.n_frames, skeleton.n_joints
     s = skeleton.scale_to_m
+    parents = skeleton.parents
     pelvis, chest = layout.points["pelvis"], layout.points["chest"]
-    identity = np.broadcast_to(np.eye(3), (f, 3, 3))
-    world_r: list[np.ndarray] = [identity] * n
-    world_p: list[np.ndarray] = [np.zeros((f, 3))] * n
-    local_r: list[np.ndarray] = [identity] * n
+    bodies = np.stack([targets["pelvis_frame"], targets["chest_frame"]], axis=1)  # (F, 2, 3, 3)
+
+    # positions: the decoded points, then forward kinematics for the joints that have none
+    world_p = np.empty((f, n, 3))
+    known = np.zeros(n, dtype=bool)
+    for joint, value in targets.items():
+        if not isinstance(joint, str):
+            world_p[:, joint] = value
+            known[joint] = True
+    if not rotations and known.all():
+        return Decoded(layout, world_p, None, None, None)
+
+    # world rotations: pelvis and chest from their frames; each aimed joint by the minimal swing
+    # that takes its bone, carried rigidly by its body, onto the decoded direction
+    world_r = np.empty((f, n, 3, 3))
+    rotated = np.zeros(n, dtype=bool)
+    world_r[:, pelvis] = targets["pelvis_frame"] @ layout.a_pelvis.T
+    world_r[:, chest] = targets["chest_frame"] @ layout.a_chest.T
+    rotated[[pelvis, chest]] = True
+    if len(layout.aimed):
+        carried = bodies[:, layout.aim_body] @ layout.aim_align  # (F, Na, 3, 3)
+        have = _apply(carried, layout.aim_rest)
+        want = _normalize(world_p[:, layout.aim_target] - world_p[:, layout.aimed])
+        world_r[:, layout.aimed] = swing(have, want) @ carried
+        rotated[layout.aimed] = True
+    for joint in range(n):  # the rest follow their parents (identity local rotation)
+        parent = parents[joint]
+        if not rotated[joint]:
+            world_r[:, joint] = world_r[:, parent] if parent >= 0 else np.eye(3)
+        if not known[joint]:
+            world_p[:, joint] = (world_p[:, parent] + _apply(world_r[:, parent], skeleton.offsets[joint] * s)
+                                 if parent >= 0 else skeleton.offsets[joint] * s)
+
+    parent_r = np.empty_like(world_r)
+    parent_r[:, 1:] = world_r[:, parents[1:]]
+    parent_r[:, 0] = np.eye(3)
+    local_r = np.swapaxes(parent_r, -1, -2) @ world_r
     local_t = np.repeat(skeleton.offsets[None], f, axis=0)
-    offsets_m = skeleton.offsets * s
-    for joint in range(n):
-        parent = skeleton.parents[joint]
-        parent_r = world_r[parent] if parent >= 0 else identity
-        parent_p = world_p[parent] if parent >= 0 else np.zeros((f, 3))
-        if joint == pelvis:
-            # the pelvis goes where the representation says, whatever sits above it
-            world_p[joint] = targets[pelvis]
-            local_t[:, joint] = _apply_t(parent_r, targets[pelvis] - parent_p) / s
-        else:
-            world_p[joint] = parent_p + _apply(parent_r, offsets_m[joint])
-        if joint in (pelvis, chest):
-            frame, align = ((targets["pelvis_frame"], layout.a_pelvis) if joint == pelvis
-                            else (targets["chest_frame"], layout.a_chest))
-            world_r[joint] = frame @ align.T
-            local_r[joint] = np.swapaxes(parent_r, -1, -2) @ world_r[joint]
-        elif layout.aim_target[joint] >= 0:
-            # aim in the parent's frame: the rest vector is where the bone points at identity
-            want = _apply_t(parent_r, targets[layout.aim_target[joint]] - world_p[joint])
-            rest = layout.aim_rest[joint] / np.linalg.norm(layout.aim_rest[joint])
-            local_r[joint] = swing(np.broadcast_to(rest, want.shape), _normalize(want))
-            world_r[joint] = parent_r @ local_r[joint]
-        else:
-            world_r[joint] = parent_r
-    world_p = np.stack(world_p, axis=1)
-    world_r = np.stack(world_r, axis=1)
-    local_r = np.stack(local_r, axis=1)
+    parent_p = np.zeros((f, 3)) if parents[pelvis] < 0 else world_p[:, parents[pelvis]]
+    local_t[:, pelvis] = _apply_t(parent_r[:, pelvis], world_p[:, pelvis] - parent_p) / s
     return Decoded(layout, world_p, world_r, local_r, local_t)
 
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 import json
 import sys
 
-from bench import bench_io
+from bench import bench_io, bench_mirep
 
 from .datadir import DataDirError, resolve_data_dir
 
-SUITES = (bench_io,)
+SUITES = (bench_io, bench_mirep)
 
 
 def register(sub) -> None:
@@ -37,6 +37,6 @@ def run(args) -> int:
         return 0
     print(data.describe())
     for f in figures:
-        value = "n/a" if f.value is None else f"{f.value:,.1f}" if f.unit == "x" else f"{f.value:,.0f}"
+        value = "n/a" if f.value is None else f"{f.value:,.0f}" if abs(f.value) >= 100 else f"{f.value:,.2f}"
         print(f"{f.name:<18} {value:>12} {f.unit:<9} {f.detail}")
     return 0

@@ -35,6 +35,17 @@ def register(sub) -> None:
                         help="length unit of the positions (default: metres)")
     export.set_defaults(func=run_export)
 
+    retarget = msub.add_parser("retarget", help="replay a take on a character of the library, feet corrected")
+    _common(retarget)
+    retarget.add_argument("--character", required=True, metavar="NAME",
+                          help="a character of the library (see `vrfighter characters`), or a motion file "
+                               "whose skeleton is used as the character")
+    retarget.add_argument("--characters-file", metavar="TOML", help="character library (default: the shipped one)")
+    retarget.add_argument("--out", required=True, metavar="OUT.bvh", help="BVH file to write (metres)")
+    retarget.add_argument("--no-feet", action="store_true", help="skip the feet correction")
+    retarget.add_argument("--json", action="store_true", help="print the result summary as JSON")
+    retarget.set_defaults(func=run_retarget)
+
 
 def _common(parser) -> None:
     parser.add_argument("file", metavar="FILE", help="a .bvh, .amc or .asf file")
@@ -139,6 +150,46 @@ def export_csv(motion, out, units: str = "m") -> None:
                              positions.reshape(motion.n_frames, -1)])
     fmt = ["%d"] + ["%.6f"] * (table.shape[1] - 1)
     np.savetxt(out, table, fmt=fmt, delimiter=",")
+
+
+def character_skeleton(name: str, library: str | None = None):
+    """The skeleton of a library character, or of an actor given as a motion file (canonical
+    topology with that actor's segment lengths). Raises CharacterError / MotionFormatError."""
+    from calibration.library import CHARACTERS_FILE
+    from motion.characters import build_skeleton, character_from_skeleton, find_character, load_characters
+
+    if Path(name).suffix.lower() in (".bvh", ".amc", ".asf") and Path(name).exists():
+        actor = load_motion(name)
+        return build_skeleton(character_from_skeleton(actor.skeleton, name=Path(name).stem))
+    return build_skeleton(find_character(load_characters(library or CHARACTERS_FILE), name))
+
+
+def run_retarget(args) -> int:
+    """``vrfighter motion retarget``: exit 0, or 2 for unreadable input or an unknown character."""
+    from motion.bvh import write_bvh
+    from motion.characters import CharacterError
+    from motion.mirep import layout_of
+    from motion.retarget import retarget
+
+    try:
+        motion = _load(args)
+        skeleton = character_skeleton(args.character, args.characters_file)
+        result = retarget(motion, layout_of(skeleton), feet=not args.no_feet)
+        write_bvh(args.out, result.to_motion(source=args.file))
+    except (MotionFormatError, BodyMapError, CharacterError, ValueError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    report = result.report
+    summary = {"file": args.file, "character": args.character, "out": args.out, "frames": motion.n_frames,
+               "contacts": report.contacts, "max_slide_m": report.max_slide,
+               "min_foot_height_m": report.min_height, "pelvis_drop_max_m": report.pelvis_drop_max}
+    if args.json:
+        json.dump(summary, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        print(f"wrote {args.out}: {motion.n_frames} frames on {args.character}; {report.contacts} foot contacts, "
+              f"max slide {report.max_slide * 100:.2f} cm, lowest foot point {report.min_height * 1000:.1f} mm")
+    return 0
 
 
 def run_export(args) -> int:
