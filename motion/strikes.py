@@ -1,0 +1,59 @@
+"""What a strike clip is: the shared vocabulary of segmentation, annotation and the database.
+
+A :class:`Strike` names a cut of a take: which limb strikes (``kind``), the frame of contact
+(``hit_frame``: the hitting point at its maximum extension towards the front, speed near zero),
+and the clip bounds ``[start, stop)`` (from a guard/neutral pose before the strike to after its
+recovery). Frames are indices into the take; times are ``frame / fps`` seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+KINDS = ("left_punch", "right_punch", "left_kick", "right_kick")
+
+# the body point that hits, per kind (canonical points of motion.bodymap)
+HIT_POINT = {"left_punch": "left_wrist", "right_punch": "right_wrist",
+             "left_kick": "left_ankle", "right_kick": "right_ankle"}
+
+
+@dataclass(frozen=True)
+class Strike:
+    """One strike cut out of a take.
+
+    - ``take``: the take's path relative to the data directory (e.g. ``cmu-mocap/bvh/135_04.bvh``);
+    - ``kind``: one of :data:`KINDS`;
+    - ``start``, ``hit_frame``, ``stop``: frame indices, ``start <= hit_frame < stop``;
+    - ``source``: ``"auto"`` (segmentation) or ``"annotation"`` (a user's sidecar);
+    - ``score``: detector confidence in [0, 1] (1 for annotations).
+    """
+
+    take: str
+    kind: str
+    start: int
+    hit_frame: int
+    stop: int
+    source: str = "auto"
+    score: float = 1.0
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise ValueError(f"unknown strike kind {self.kind!r}; expected one of {', '.join(KINDS)}")
+        if not 0 <= self.start <= self.hit_frame < self.stop:
+            raise ValueError(f"strike frames must satisfy 0 <= start <= hit_frame < stop, got "
+                             f"{self.start}, {self.hit_frame}, {self.stop}")
+
+    @property
+    def side(self) -> str:
+        """``"left"`` or ``"right"``."""
+        return self.kind.split("_")[0]
+
+    @property
+    def limb(self) -> str:
+        """``"punch"`` or ``"kick"``."""
+        return self.kind.split("_")[1]
+
+    @property
+    def hit_point(self) -> str:
+        """The canonical body point that strikes (wrist for punches, ankle for kicks)."""
+        return HIT_POINT[self.kind]
