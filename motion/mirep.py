@@ -645,39 +645,48 @@ def _add(o, m, x, y, z, scale=1.0):
 
 def _walk(start, m, row, first, count, scale, lengths):
     """:func:`chain_walk` for one pose: curve vertices ``start + scale * m @ row[first:first+3k]``."""
-    curve = [start] + [_add(start, m, row[i], row[i + 1], row[i + 2], scale)
-                       for i in range(first + 3, first + 3 * count, 3)]
+    m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
+    sx, sy, sz = start
+    segments = []  # (start point, direction, squared length) of each curve segment
+    ax, ay, az = sx, sy, sz
+    for i in range(first + 3, first + 3 * count, 3):
+        x, y, z = row[i] * scale, row[i + 1] * scale, row[i + 2] * scale
+        bx = sx + m0 * x + m1 * y + m2 * z
+        by = sy + m3 * x + m4 * y + m5 * z
+        bz = sz + m6 * x + m7 * y + m8 * z
+        dx, dy, dz = bx - ax, by - ay, bz - az
+        segments.append((ax, ay, az, dx, dy, dz, dx * dx + dy * dy + dz * dz))
+        ax, ay, az = bx, by, bz
     out = [start]
     cx, cy, cz = start
     seg, t_at = 0, 0.0
-    nseg = len(curve) - 1
+    nseg = len(segments)
     for length in lengths:
-        if length <= 0.0 or nseg < 1:
+        if length <= 0.0 or nseg == 0:
             out.append((cx, cy, cz))
             continue
-        found = False
-        for s in range(seg, nseg):
-            ax, ay, az = curve[s]
-            bx, by, bz = curve[s + 1]
-            dx, dy, dz = bx - ax, by - ay, bz - az
-            aa = dx * dx + dy * dy + dz * dz
+        ll = length * length
+        for k in range(seg, nseg):
+            ax, ay, az, dx, dy, dz, aa = segments[k]
             if aa <= 0.0:
                 continue
             fx, fy, fz = ax - cx, ay - cy, az - cz
             bb = 2.0 * (fx * dx + fy * dy + fz * dz)
-            disc = bb * bb - 4.0 * aa * (fx * fx + fy * fy + fz * fz - length * length)
+            disc = bb * bb - 4.0 * aa * (fx * fx + fy * fy + fz * fz - ll)
             if disc < 0.0:
                 continue
             t = (-bb + math.sqrt(disc)) / (2.0 * aa)
-            if (t_at - 1e-12 if s == seg else 0.0) <= t <= 1.0 + 1e-9:
-                t = min(max(t, 0.0), 1.0)
+            if (t_at - 1e-12 if k == seg else 0.0) <= t <= 1.0 + 1e-9:
+                if t > 1.0:
+                    t = 1.0
+                elif t < 0.0:
+                    t = 0.0
                 cx, cy, cz = ax + t * dx, ay + t * dy, az + t * dz
-                seg, t_at, found = s, t, True
+                seg, t_at = k, t
                 break
-        if not found:
-            (ax, ay, az), (bx, by, bz) = curve[-2], curve[-1]
-            dx, dy, dz = bx - ax, by - ay, bz - az
-            norm = max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-12)
+        else:
+            ax, ay, az, dx, dy, dz, aa = segments[-1]
+            norm = math.sqrt(aa) if aa > 1e-24 else 1e-12
             cx, cy, cz = cx + dx / norm * length, cy + dy / norm * length, cz + dz / norm * length
             seg, t_at = nseg - 1, 1.0
         out.append((cx, cy, cz))
@@ -716,35 +725,35 @@ class PoseDecoder:
         self.pelvis = p["pelvis"]
         self.primary = [tuple(v) for v in _SWIVEL_PRIMARY.tolist()]
         self.fallback = [tuple(v) for v in _SWIVEL_FALLBACK.tolist()]
-        self.min_length = [max(abs(a - b), 1e-9) for a, b in zip(self.a, self.b)]
+        self.sides = [(self.side_joints[s], self.clav[s], self.clavicle[s], self.hips[s], self.hand[s],
+                       self.foot[s], self.toe[s], self.toe_tips[s]) for s in (0, 1)]
+        self.limbs = [(a, b, a + b, max(abs(a - b), 1e-9), self.primary[k], self.fallback[k])
+                      for k, (a, b) in enumerate(zip(self.a, self.b))]
         self._packed: tuple[int, np.ndarray] | None = None
 
     def _limb(self, k, p0, m, nx, ny, nz, swivel):
         """One limb in plain floats: (middle joint, end joint) world positions; see :func:`limb_decode`."""
-        a, b = self.a[k], self.b[k]
-        ab = a + b
+        a, b, ab, lo, (rx, ry, rz), fallback = self.limbs[k]
         dx, dy, dz = nx * ab, ny * ab, nz * ab
         norm = math.sqrt(dx * dx + dy * dy + dz * dz)
         if norm > 1e-12:
             ux, uy, uz = dx / norm, dy / norm, dz / norm
         else:
             ux = uy = uz = 0.0
-        lo = self.min_length[k]
         length = lo if norm < lo else (ab if norm > ab else norm)
         cos_a = (a * a + length * length - b * b) / (2 * a * length)
         cos_a = -1.0 if cos_a < -1.0 else (1.0 if cos_a > 1.0 else cos_a)
         sin_a = math.sqrt(1.0 - cos_a * cos_a)
-        rx, ry, rz = self.primary[k]
         dot = rx * ux + ry * uy + rz * uz
         px, py, pz = rx - dot * ux, ry - dot * uy, rz - dot * uz
         pn = math.sqrt(px * px + py * py + pz * pz)
         if pn < _SWIVEL_MIN_PERP:
-            rx, ry, rz = self.fallback[k]
+            rx, ry, rz = fallback
             dot = rx * ux + ry * uy + rz * uz
             px, py, pz = rx - dot * ux, ry - dot * uy, rz - dot * uz
             pn = math.sqrt(px * px + py * py + pz * pz)
-        pn = pn if pn > 1e-12 else 1e-12
-        px, py, pz = px / pn, py / pn, pz / pn
+        pn = 1.0 / (pn if pn > 1e-12 else 1e-12)
+        px, py, pz = px * pn, py * pn, pz * pn
         cs, sn = math.cos(swivel), math.sin(swivel)
         ac, asn = a * cos_a, a * sin_a
         # middle joint in the parent frame: a cos(alpha) u + a sin(alpha) (cos r + sin (u x r))
@@ -789,32 +798,37 @@ class PoseDecoder:
             out[self.head_top_joint] = _add(neck[-1], fc, r[h], r[h + 1], r[h + 2], self.head_top)
         kx, ky, kz = chest
         rx, ry, rz = root
-        for s in (0, 1):
-            j_clav, j_sh, j_el, j_wr, j_hand, j_hip, j_kn, j_an, j_toe = self.side_joints[s]
-            x, y, z = self.clav[s]
-            start = (kx + c0 * x + c1 * y + c2 * z, ky + c3 * x + c4 * y + c5 * z, kz + c6 * x + c7 * y + c8 * z)
-            c, ln = i + 3 * s, self.clavicle[s]
-            x, y, z = r[c] * ln, r[c + 1] * ln, r[c + 2] * ln
+        limb = self._limb
+        for s, (joints, (ax, ay, az), clav_len, (hx, hy, hz), hand_len, foot_len, toe_len, tip) in enumerate(self.sides):
+            j_clav, j_sh, j_el, j_wr, j_hand, j_hip, j_kn, j_an, j_toe = joints
+            start = (kx + c0 * ax + c1 * ay + c2 * az, ky + c3 * ax + c4 * ay + c5 * az, kz + c6 * ax + c7 * ay + c8 * az)
+            c = i + 3 * s
+            x, y, z = r[c] * clav_len, r[c + 1] * clav_len, r[c + 2] * clav_len
             shoulder = (start[0] + c0 * x + c1 * y + c2 * z, start[1] + c3 * x + c4 * y + c5 * z,
                         start[2] + c6 * x + c7 * y + c8 * z)
             arm, leg = i + 6 + 3 * s, i + 12 + 3 * s
-            elbow, wrist = self._limb(s, shoulder, fc, r[arm], r[arm + 1], r[arm + 2], r[i + 18 + s])
-            x, y, z = self.hips[s]
-            hip = (rx + p0 * x + p1 * y + p2 * z, ry + p3 * x + p4 * y + p5 * z, rz + p6 * x + p7 * y + p8 * z)
-            knee, ankle = self._limb(2 + s, hip, fp, r[leg], r[leg + 1], r[leg + 2], r[i + 20 + s])
-            h, ln = i + 22 + 3 * s, self.hand[s]
-            x, y, z = r[h] * ln, r[h + 1] * ln, r[h + 2] * ln
+            elbow, wrist = limb(s, shoulder, fc, r[arm], r[arm + 1], r[arm + 2], r[i + 18 + s])
+            hip = (rx + p0 * hx + p1 * hy + p2 * hz, ry + p3 * hx + p4 * hy + p5 * hz, rz + p6 * hx + p7 * hy + p8 * hz)
+            knee, ankle = limb(2 + s, hip, fp, r[leg], r[leg + 1], r[leg + 2], r[i + 20 + s])
+            h = i + 22 + 3 * s
+            x, y, z = r[h] * hand_len, r[h + 1] * hand_len, r[h + 2] * hand_len
             out[j_hand] = (wrist[0] + c0 * x + c1 * y + c2 * z, wrist[1] + c3 * x + c4 * y + c5 * z,
                            wrist[2] + c6 * x + c7 * y + c8 * z)
-            f_, ln = i + 28 + 3 * s, self.foot[s]
-            x, y, z = r[f_] * ln, r[f_ + 1] * ln, r[f_ + 2] * ln
+            f_ = i + 28 + 3 * s
+            x, y, z = r[f_] * foot_len, r[f_ + 1] * foot_len, r[f_ + 2] * foot_len
             toe_p = (ankle[0] + p0 * x + p1 * y + p2 * z, ankle[1] + p3 * x + p4 * y + p5 * z,
                      ankle[2] + p6 * x + p7 * y + p8 * z)
-            out[j_clav], out[j_sh], out[j_el], out[j_wr] = start, shoulder, elbow, wrist
-            out[j_hip], out[j_kn], out[j_an], out[j_toe] = hip, knee, ankle, toe_p
-            if self.toe_tips[s] >= 0:
-                t, ln = i + 34 + 3 * s, self.toe[s]
-                x, y, z = r[t] * ln, r[t + 1] * ln, r[t + 2] * ln
-                out[self.toe_tips[s]] = (toe_p[0] + p0 * x + p1 * y + p2 * z, toe_p[1] + p3 * x + p4 * y + p5 * z,
-                                         toe_p[2] + p6 * x + p7 * y + p8 * z)
+            out[j_clav] = start
+            out[j_sh] = shoulder
+            out[j_el] = elbow
+            out[j_wr] = wrist
+            out[j_hip] = hip
+            out[j_kn] = knee
+            out[j_an] = ankle
+            out[j_toe] = toe_p
+            if tip >= 0:
+                t = i + 34 + 3 * s
+                x, y, z = r[t] * toe_len, r[t + 1] * toe_len, r[t + 2] * toe_len
+                out[tip] = (toe_p[0] + p0 * x + p1 * y + p2 * z, toe_p[1] + p3 * x + p4 * y + p5 * z,
+                            toe_p[2] + p6 * x + p7 * y + p8 * z)
         return out
