@@ -1,5 +1,15 @@
-"""Calibration procedures and the files they write.
+"""Calibration procedures and the shipped rig files (``calibration/rigs/*.toml``).
 
-Owns room registration, glasses-body and screen-corner calibration, and the shipped rig and
-character files. Uses `rig` for geometry and `drivers` for live tracker data.
+- :mod:`calibration.room`: known room points measured by the tracker -> ``tracker.to_room``
+  (Kabsch), residual per point; unlabelled markers matched to the points, symmetry detected.
+- :mod:`calibration.glasses`: frames of the glasses held still -> the marker layout (origin at the
+  centroid), rigidity check, the glasses frame in the 6d body frame.
+- :mod:`calibration.screens`: four touched corners -> the screen rectangle, planarity and
+  right-angle residuals.
+- :mod:`calibration.measure`: pointer tracks, still periods and marker clouds out of tracker frames.
+- :mod:`calibration.procedures`: measurement files, putting results into a rig, writing the rig
+  file atomically with a backup, refusing results over the thresholds unless forced.
+
+The command line is ``vrfighter calibrate room|glasses|screens`` (``runtime/cmd_calibrate.py``).
+Uses :mod:`rig` for geometry and :mod:`drivers` for tracker data.
 """

@@ -9,9 +9,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import cmd_bench, cmd_characters, cmd_data, cmd_devices, cmd_motion, cmd_run, cmd_sim, cmd_strikes, cmd_tracker
+from . import (cmd_bench, cmd_calibrate, cmd_characters, cmd_data, cmd_devices, cmd_motion, cmd_run, cmd_sim,
+               cmd_strikes, cmd_tracker)
 
-COMMANDS = (cmd_run, cmd_motion, cmd_characters, cmd_strikes, cmd_tracker, cmd_sim, cmd_devices, cmd_data, cmd_bench)
+COMMANDS = (cmd_run, cmd_motion, cmd_characters, cmd_strikes, cmd_tracker, cmd_sim, cmd_calibrate, cmd_devices,
+            cmd_data, cmd_bench)
 
 
 def build_parser() -> argparse.ArgumentParser:
