@@ -1,0 +1,152 @@
+"""`vrfighter render-still`: one frame of the renderer to a PNG, headless (EGL, no display needed).
+
+    vrfighter render-still [--rig FILE|NAME] [--character NAME] [--pose FILE:FRAME]
+                           [--view wall|operator] [--stereo MODE] [--screen NAME]
+                           [--size WxH] [--supersample N] [--json] --out frame.png
+
+The wall view is what the user sees on one screen of the rig (off-axis, from the eyes of a viewer
+at the rig's head rest position); the operator view is the supervisor's third-person camera with
+the user's head, the strike target and the HUD. ``--pose`` takes a frame of a BVH or AMC file
+(relative paths are looked up in the data directory too), placed on the rig's fighter start
+position facing the user; without it a built-in mannequin stands there. ``--character`` picks
+the fighter's colour from the character library (``calibration/characters.toml``) or a palette
+name.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from motion.errors import MotionFormatError
+
+
+def register(sub) -> None:
+    """Add ``render-still`` to the subcommand parser ``sub``."""
+    from .render.presenters import DISPLAY_ONLY_MODES, MODES
+
+    still_modes = [m for m in MODES if m not in DISPLAY_ONLY_MODES]
+    parser = sub.add_parser("render-still", help="render one frame of the wall or operator view to a PNG")
+    parser.add_argument("--rig", default="wall", metavar="FILE",
+                        help="rig file, or a shipped rig's name (wall, laptop, cave; default: wall)")
+    parser.add_argument("--character", metavar="NAME",
+                        help="fighter colour: a character of the library, or red/green/purple/...")
+    parser.add_argument("--pose", metavar="FILE:FRAME",
+                        help="a frame of a BVH/AMC file, e.g. cmu-mocap/bvh/135_09.bvh:504 "
+                             "(default: the built-in mannequin)")
+    parser.add_argument("--view", choices=("wall", "operator"), default="wall",
+                        help="the user's view through a screen, or the operator camera (default: wall)")
+    parser.add_argument("--stereo", choices=MODES, default="mono", metavar="MODE",
+                        help=f"presenter: {', '.join(still_modes)} (default: mono); quad and "
+                             "frame-sequential need a display")
+    parser.add_argument("--screen", metavar="NAME", help="which screen of the rig (default: the first)")
+    parser.add_argument("--size", metavar="WxH", help="each eye's image in pixels (default: 1280 wide "
+                        "at the screen's aspect; 1280x720 for the operator view)")
+    parser.add_argument("--supersample", type=int, default=2, metavar="N",
+                        help="render N times larger and average down (default: 2; 1 = exact pixels)")
+    parser.add_argument("--out", required=True, metavar="PNG", help="output image")
+    parser.add_argument("--json", action="store_true", help="print what was rendered as one JSON object")
+    parser.set_defaults(func=run)
+
+
+def _parse_size(text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    w, sep, h = text.lower().partition("x")
+    try:
+        size = (int(w), int(h))
+    except ValueError:
+        size = None
+    if not sep or size is None or min(size) < 1 or max(size) > 8192:
+        raise ValueError(f"--size {text!r}: expected WIDTHxHEIGHT in pixels, e.g. 1280x720")
+    return size
+
+
+def _resolve_pose_path(path: str, data_arg: str | None) -> Path:
+    p = Path(path).expanduser()
+    if p.is_file() or p.is_absolute():
+        return p
+    from .datadir import DataDirError, resolve_data_dir
+
+    try:
+        data = resolve_data_dir(data_arg)
+    except DataDirError:
+        return p
+    candidate = data.path / p
+    return candidate if candidate.is_file() else p
+
+
+def character_colour(name: str | None) -> tuple[tuple[float, float, float], str]:
+    """``(colour, where it came from)`` for ``--character``: the library's character, else a
+    palette name; ValueError listing both for anything else."""
+    from .render.scene import CHARACTER_COLOURS
+
+    if name is None:
+        return CHARACTER_COLOURS["default"], "default"
+    known: list[str] = []
+    try:
+        from calibration.library import CHARACTERS_FILE
+        from motion.characters import load_characters
+
+        characters = load_characters(CHARACTERS_FILE)
+        if name in characters:
+            return tuple(characters[name].colour), f"character library ({CHARACTERS_FILE.name})"
+        known = list(characters)
+    except Exception as err:  # the library is optional for a still: fall back to the palette
+        print(f"warning: character library not read ({err}); using the palette", file=sys.stderr)
+    key = name.strip().lower()
+    if key in CHARACTER_COLOURS:
+        return CHARACTER_COLOURS[key], "palette"
+    raise ValueError(f"--character {name!r}: not in the character library ({', '.join(known) or 'none'}) "
+                     f"nor a palette colour ({', '.join(CHARACTER_COLOURS)})")
+
+
+def run(args) -> int:
+    """Render and write the PNG; exit 0, or 2 with one ``error:`` line for any bad input."""
+    from rig.projection import ProjectionError
+    from rig.rigfile import RigFileError
+
+    from .render.context import RenderContextError
+    from .render.still import (StillError, load_still_rig, mannequin, parse_pose_spec, pick_screen,
+                               pose_from_file, render_still, save_png, still_state)
+
+    try:
+        size = _parse_size(args.size)
+        rig = load_still_rig(args.rig)
+        colour, colour_source = character_colour(args.character)
+        if args.pose:
+            file, frame = parse_pose_spec(args.pose)
+            path = _resolve_pose_path(file, getattr(args, "data", None))
+            positions, parents = pose_from_file(path, frame, at=rig.fighter_position)
+            pose = f"{path}:{frame}"
+        else:
+            positions, parents = mannequin(rig.fighter_position)
+            pose = "built-in mannequin"
+        screen = pick_screen(rig, args.screen) if args.view == "wall" else None
+        state = still_state(positions, parents, rig, character=args.character, colour=colour)
+        image = render_still(rig, state, view=args.view, stereo=args.stereo, size=size,
+                             screen=args.screen, supersample=args.supersample)
+        out = save_png(image, args.out)
+    except (ValueError, StillError, RigFileError, MotionFormatError, ProjectionError,
+            RenderContextError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"error: {getattr(err, 'filename', None) or args.out}: {err.strerror or err}", file=sys.stderr)
+        return 2
+    info = {
+        "out": str(out), "width": int(image.shape[1]), "height": int(image.shape[0]),
+        "view": args.view, "stereo": args.stereo, "rig": rig.name,
+        "screen": getattr(screen, "name", None), "pose": pose,
+        "character": args.character or "default", "colour": [round(c, 3) for c in colour],
+        "colour_source": colour_source,
+    }
+    if args.json:
+        json.dump(info, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        where = f" of screen {info['screen']!r}" if info["screen"] else ""
+        print(f"wrote {out} ({info['width']}x{info['height']}, {args.view} view{where}, "
+              f"{args.stereo}, rig {rig.name!r}, pose {pose})")
+    return 0
