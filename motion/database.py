@@ -62,7 +62,7 @@ from .model import Motion, Skeleton
 from .morphology import Morphology, measure
 from .retarget import floor_height
 from .segmentation import SEGMENTATION_VERSION, DetectorParams, detect_strikes
-from .strikes import HIT_POINT, KINDS, Strike
+from .strikes import HIT_POINT, KINDS, Strike, limb_of, side_of
 
 POSE_RATE_HZ = 30.0
 """Poses per second of clip kept as search rows (every clip frame stays in ``Clip.mi``)."""
@@ -471,11 +471,11 @@ class Clip:
 
     @property
     def side(self) -> str:
-        return self.kind.split("_")[0]
+        return side_of(self.kind)
 
     @property
     def limb(self) -> str:
-        return self.kind.split("_")[1]
+        return limb_of(self.kind)
 
     def strike(self) -> Strike:
         """The clip as the :class:`~motion.strikes.Strike` it was cut from."""

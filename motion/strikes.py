@@ -17,6 +17,16 @@ HIT_POINT = {"left_punch": "left_wrist", "right_punch": "right_wrist",
              "left_kick": "left_ankle", "right_kick": "right_ankle"}
 
 
+def side_of(kind: str) -> str:
+    """``"left"`` or ``"right"`` of a strike kind."""
+    return kind.split("_")[0]
+
+
+def limb_of(kind: str) -> str:
+    """``"punch"`` or ``"kick"`` of a strike kind."""
+    return kind.split("_")[1]
+
+
 @dataclass(frozen=True)
 class Strike:
     """One strike cut out of a take.
@@ -46,12 +56,12 @@ class Strike:
     @property
     def side(self) -> str:
         """``"left"`` or ``"right"``."""
-        return self.kind.split("_")[0]
+        return side_of(self.kind)
 
     @property
     def limb(self) -> str:
         """``"punch"`` or ``"kick"``."""
-        return self.kind.split("_")[1]
+        return limb_of(self.kind)
 
     @property
     def hit_point(self) -> str:
