@@ -37,6 +37,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .bodymap import BodyMap, find_body_map
 from .fk import forward_kinematics
@@ -97,6 +98,47 @@ def swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         n = _normalize(np.cross(aa, helper))
         r[opposite] = 2 * n[:, :, None] * n[:, None, :] - np.eye(3)
     return r
+
+
+def _quat_from_matrix(m: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``(..., 3, 3)`` to unit quaternions ``(..., 4)`` (x, y, z, w)."""
+    flat = Rotation.from_matrix(np.reshape(m, (-1, 3, 3))).as_quat()
+    return flat.reshape(np.shape(m)[:-2] + (4,))
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products ``a b`` of quaternion stacks (x, y, z, w), broadcast."""
+    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
+
+
+def _quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectors ``v (..., 3)`` rotated by unit quaternions ``q (..., 4)``: ``v + 2w (u x v) + 2 u x (u x v)``."""
+    u = q[..., :3]
+    t = 2.0 * np.cross(u, np.broadcast_to(v, u.shape))
+    return v + q[..., 3:] * t + np.cross(u, t)
+
+
+def _quat_swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Minimal rotations taking unit vectors ``a`` to ``b`` as quaternions: ``(a x b, 1 + a.b)``
+    normalized; a half turn about a perpendicular axis for opposite vectors (see :func:`swing`)."""
+    q = np.concatenate([np.cross(a, b), 1.0 + np.einsum("...i,...i->...", a, b)[..., None]], axis=-1)
+    opposite = q[..., 3] < 1e-9
+    if np.any(opposite):
+        aa = a[opposite]
+        helper = np.where(np.abs(aa[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+        q[opposite] = np.concatenate([_normalize(np.cross(aa, helper)), np.zeros((len(aa), 1))], axis=-1)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``(..., 4)`` (x, y, z, w) to rotation matrices ``(..., 3, 3)`` (scipy's C loop
+    is several times faster here than NumPy's strided writes)."""
+    return Rotation.from_quat(q.reshape(-1, 4)).as_matrix().reshape(q.shape[:-1] + (3, 3))
 
 
 def anatomical_frame(lateral: np.ndarray, up: np.ndarray = UP) -> np.ndarray:
@@ -584,34 +626,38 @@ def decode(layout: BodyLayout, clip: MIClip, *, rotations: bool = True) -> Decod
     if not rotations and known.all():
         return Decoded(layout, world_p, None, None, None)
 
-    # world rotations: pelvis and chest from their frames; each aimed joint by the minimal swing
-    # that takes its bone, carried rigidly by its body, onto the decoded direction
-    world_r = np.empty((f, n, 3, 3))
+    # world rotations, as quaternions (x, y, z, w: cheaper to compose than 3x3 stacks): pelvis and
+    # chest from their frames; each aimed joint by the minimal swing that takes its bone, carried
+    # rigidly by its body, onto the decoded direction; the rest follow their parents
+    world_q = np.empty((f, n, 4))
     rotated = np.zeros(n, dtype=bool)
-    world_r[:, pelvis] = targets["pelvis_frame"] @ layout.a_pelvis.T
-    world_r[:, chest] = targets["chest_frame"] @ layout.a_chest.T
+    body_q = _quat_from_matrix(bodies)  # (F, 2, 4)
+    world_q[:, pelvis] = _quat_mul(body_q[:, 0], _quat_from_matrix(layout.a_pelvis.T))
+    world_q[:, chest] = _quat_mul(body_q[:, 1], _quat_from_matrix(layout.a_chest.T))
     rotated[[pelvis, chest]] = True
     if len(layout.aimed):
-        carried = bodies[:, layout.aim_body] @ layout.aim_align  # (F, Na, 3, 3)
-        have = _apply(carried, layout.aim_rest)
+        carried = _quat_mul(body_q[:, layout.aim_body], _quat_from_matrix(layout.aim_align))  # (F, Na, 4)
+        have = _quat_rotate(carried, layout.aim_rest)
         want = _normalize(world_p[:, layout.aim_target] - world_p[:, layout.aimed])
-        world_r[:, layout.aimed] = swing(have, want) @ carried
+        world_q[:, layout.aimed] = _quat_mul(_quat_swing(have, want), carried)
         rotated[layout.aimed] = True
-    for joint in range(n):  # the rest follow their parents (identity local rotation)
+    for joint in range(n):
         parent = parents[joint]
         if not rotated[joint]:
-            world_r[:, joint] = world_r[:, parent] if parent >= 0 else np.eye(3)
+            world_q[:, joint] = world_q[:, parent] if parent >= 0 else (0.0, 0.0, 0.0, 1.0)
         if not known[joint]:
-            world_p[:, joint] = (world_p[:, parent] + _apply(world_r[:, parent], skeleton.offsets[joint] * s)
+            world_p[:, joint] = (world_p[:, parent] + _quat_rotate(world_q[:, parent], skeleton.offsets[joint] * s)
                                  if parent >= 0 else skeleton.offsets[joint] * s)
 
-    parent_r = np.empty_like(world_r)
-    parent_r[:, 1:] = world_r[:, parents[1:]]
-    parent_r[:, 0] = np.eye(3)
-    local_r = np.swapaxes(parent_r, -1, -2) @ world_r
+    parent_q = np.empty_like(world_q)
+    parent_q[:, 1:] = world_q[:, parents[1:]]
+    parent_q[:, 0] = (0.0, 0.0, 0.0, 1.0)
+    conj = parent_q * (-1.0, -1.0, -1.0, 1.0)
+    local_r = _quat_to_matrix(_quat_mul(conj, world_q))
+    world_r = _quat_to_matrix(world_q)
     local_t = np.repeat(skeleton.offsets[None], f, axis=0)
     parent_p = np.zeros((f, 3)) if parents[pelvis] < 0 else world_p[:, parents[pelvis]]
-    local_t[:, pelvis] = _apply_t(parent_r[:, pelvis], world_p[:, pelvis] - parent_p) / s
+    local_t[:, pelvis] = _quat_rotate(conj[:, pelvis], world_p[:, pelvis] - parent_p) / s
     return Decoded(layout, world_p, world_r, local_r, local_t)
 
 
