@@ -9,12 +9,12 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import (cmd_bench, cmd_calibrate, cmd_characters, cmd_data, cmd_db, cmd_devices, cmd_motion, cmd_render,
+from . import (cmd_bench, cmd_calibrate, cmd_characters, cmd_data, cmd_db, cmd_devices, cmd_motion, cmd_render, cmd_report,
                cmd_run, cmd_sim,
                cmd_strikes, cmd_tracker)
 
 COMMANDS = (cmd_run, cmd_motion, cmd_characters, cmd_strikes, cmd_db, cmd_tracker, cmd_sim, cmd_calibrate, cmd_devices,
-            cmd_render, cmd_data, cmd_bench)
+            cmd_render, cmd_report, cmd_data, cmd_bench)
 
 
 def build_parser() -> argparse.ArgumentParser:
