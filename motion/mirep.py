@@ -663,6 +663,8 @@ def decode(layout: BodyLayout, clip: MIClip, *, rotations: bool = True) -> Decod
 
 # ----------------------------------------------------------------------------- one pose, plain floats
 
+_sqrt, _cos, _sin = math.sqrt, math.cos, math.sin  # bound once: this code runs every frame
+
 def pack(clip: MIClip) -> np.ndarray:
     """All fields of every frame in one row, ``(F, D)``, in :data:`_ARRAY_FIELDS` order (matrices
     row-major), for the plain-float per-frame decoder."""
@@ -721,7 +723,7 @@ def _walk(start, m, row, first, count, scale, lengths):
             disc = bb * bb - 4.0 * aa * (fx * fx + fy * fy + fz * fz - ll)
             if disc < 0.0:
                 continue
-            t = (-bb + math.sqrt(disc)) / (2.0 * aa)
+            t = (-bb + _sqrt(disc)) / (2.0 * aa)
             if (t_at - 1e-12 if k == seg else 0.0) <= t <= 1.0 + 1e-9:
                 if t > 1.0:
                     t = 1.0
@@ -732,7 +734,7 @@ def _walk(start, m, row, first, count, scale, lengths):
                 break
         else:
             ax, ay, az, dx, dy, dz, aa = segments[-1]
-            norm = math.sqrt(aa) if aa > 1e-24 else 1e-12
+            norm = _sqrt(aa) if aa > 1e-24 else 1e-12
             cx, cy, cz = cx + dx / norm * length, cy + dy / norm * length, cz + dz / norm * length
             seg, t_at = nseg - 1, 1.0
         out.append((cx, cy, cz))
@@ -781,7 +783,7 @@ class PoseDecoder:
         """One limb in plain floats: (middle joint, end joint) world positions; see :func:`limb_decode`."""
         a, b, ab, lo, (rx, ry, rz), fallback = self.limbs[k]
         dx, dy, dz = nx * ab, ny * ab, nz * ab
-        norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+        norm = _sqrt(dx * dx + dy * dy + dz * dz)
         if norm > 1e-12:
             ux, uy, uz = dx / norm, dy / norm, dz / norm
         else:
@@ -789,18 +791,18 @@ class PoseDecoder:
         length = lo if norm < lo else (ab if norm > ab else norm)
         cos_a = (a * a + length * length - b * b) / (2 * a * length)
         cos_a = -1.0 if cos_a < -1.0 else (1.0 if cos_a > 1.0 else cos_a)
-        sin_a = math.sqrt(1.0 - cos_a * cos_a)
+        sin_a = _sqrt(1.0 - cos_a * cos_a)
         dot = rx * ux + ry * uy + rz * uz
         px, py, pz = rx - dot * ux, ry - dot * uy, rz - dot * uz
-        pn = math.sqrt(px * px + py * py + pz * pz)
+        pn = _sqrt(px * px + py * py + pz * pz)
         if pn < _SWIVEL_MIN_PERP:
             rx, ry, rz = fallback
             dot = rx * ux + ry * uy + rz * uz
             px, py, pz = rx - dot * ux, ry - dot * uy, rz - dot * uz
-            pn = math.sqrt(px * px + py * py + pz * pz)
+            pn = _sqrt(px * px + py * py + pz * pz)
         pn = 1.0 / (pn if pn > 1e-12 else 1e-12)
         px, py, pz = px * pn, py * pn, pz * pn
-        cs, sn = math.cos(swivel), math.sin(swivel)
+        cs, sn = _cos(swivel), _sin(swivel)
         ac, asn = a * cos_a, a * sin_a
         # middle joint in the parent frame: a cos(alpha) u + a sin(alpha) (cos r + sin (u x r))
         ex = ac * ux + asn * (cs * px + sn * (uy * pz - uz * py))
