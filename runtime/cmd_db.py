@@ -80,6 +80,9 @@ def register(sub) -> None:
     report.add_argument("--out", required=True, metavar="DIR", help="folder for the PNG files")
     report.set_defaults(func=run_report)
 
+    from .cmd_query import register_query  # `db query`: the search (motion.retrieval)
+    register_query(dsub)
+
 
 def _common(parser) -> None:
     # SUPPRESS: the top-level --data (before `db`) stays in effect when this one is not given
