@@ -5,11 +5,13 @@ from __future__ import annotations
 import json
 import sys
 
-from bench import bench_db, bench_devices, bench_dtrack, bench_io, bench_mirep, bench_render, bench_retrieval, bench_rig
+from bench import (bench_adaptation, bench_db, bench_devices, bench_dtrack, bench_io, bench_mirep, bench_render,
+                   bench_retrieval, bench_rig)
 
 from .datadir import DataDirError, resolve_data_dir
 
-SUITES = (bench_io, bench_mirep, bench_db, bench_retrieval, bench_dtrack, bench_rig, bench_render, bench_devices)
+SUITES = (bench_io, bench_mirep, bench_db, bench_retrieval, bench_adaptation, bench_dtrack, bench_rig, bench_render,
+          bench_devices)
 
 
 def register(sub) -> None:

@@ -46,6 +46,9 @@ def register(sub) -> None:
     retarget.add_argument("--json", action="store_true", help="print the result summary as JSON")
     retarget.set_defaults(func=run_retarget)
 
+    from .cmd_strike import register_strike  # `motion strike`: retrieval + adaptation of one strike
+    register_strike(msub)
+
 
 def _common(parser) -> None:
     parser.add_argument("file", metavar="FILE", help="a .bvh, .amc or .asf file")

@@ -1,0 +1,864 @@
+"""Adaptation: from a Selection to the frames the fighter plays, one frame at a time.
+
+Implements "Adaptation" of ``../shared/docs/method.md``. Each :meth:`Adapter.step` (a display
+frame of ``dt`` seconds) does, in plain floats on one packed representation row
+(:func:`motion.mirep.pack` layout, spine and neck polylines re-sampled to :data:`CHAIN_VERTICES`
+so rows of any actor blend):
+
+1. **synchronize and blend**: the strike clip plays from its start frame, placed by the
+   selection's alignment (rotation about Y and floor translation) onto the fighter's root frame
+   at request time; it cross-fades (``blend_in`` s, smoothstep) from what was playing, which
+   keeps playing during the fade, with the last IK correction riding on it so nothing pops;
+   ``blend_out`` s before the clip ends it cross-fades to the guard pose (idle), placed on the
+   clip's last root frame. Rows blend field by field: positions and polylines linearly, frames
+   linearly then re-orthonormalized, unit vectors re-normalized, swivels on the short arc.
+2. **retarget**: the row is decoded onto the current character's lengths
+   (:class:`~motion.mirep.PoseDecoder`), with **feet**: the clip's foot contacts (detected once
+   per strike on the clip retargeted to the character) pin the ankle where it was when the
+   contact began (world); the pelvis drops where a pinned leg cannot reach; each pinned leg is
+   re-solved analytically last; a released pin eases out over ``FOOT_RELEASE_S``.
+3. **constraint**: with ``t_h`` the hit time, ``p`` the effector (hit point: wrist or ankle) of
+   the un-adapted pose and ``X`` the target, the effector is driven to ``p(t) + d(t)``,
+   ``d(t) = w(t) (X - p(t_h))`` with ``w`` easing 0 -> 1 from the strike's start to ``t_h`` and
+   back to 0 over ``RECOVERY_S`` after it; the frame at ``t_h`` is always played (the clock
+   snaps onto it) and aims at ``X`` itself. Mode ``"fixed"``: ``X`` is where the target was at
+   the command; ``"follow"``: :meth:`Adapter.set_target` moves it until the hit.
+4. **IK on the mixed representation** (:mod:`motion.ik`): analytic limb when it reaches;
+   otherwise body groups (arm: clavicle, spine, pelvis lean; leg: pelvis lean about the support
+   hip) rotated by the hybrid CCD, written back into the clavicle, chest, spine and pelvis
+   fields; then the limb again. Then **balance**: if the centre of mass leaves a disc of
+   ``BALANCE_RADIUS_M`` around the support (pinned feet) the pelvis shifts horizontally back
+   (only if the limb still reaches).
+5. **character switch**: :meth:`Adapter.switch_character` morphs the decoder's lengths over
+   ``morph_time`` s (smoothstep); root displacements are normalized by leg length about the
+   strike's anchor, so the fighter neither jumps nor drifts; foot pins scale about the anchor.
+
+Units: metres, seconds, radians; world frame Y up, floor at y = 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import ik
+from .characters import Character, build_skeleton
+from .mirep import MIClip, PoseDecoder, canonical_targets, decode, layout_of, pack
+from .retarget import detect_contacts
+from .strikes import HIT_POINT, KINDS
+
+CHAIN_VERTICES = 3
+"""Vertices of the spine and neck polylines in adapted rows (every actor is re-sampled to it)."""
+BLEND_IN_S = 0.15
+BLEND_OUT_S = 0.25
+RECOVERY_S = 0.35
+MIN_APPROACH_S = 0.08
+MORPH_S = 0.4
+FOOT_RELEASE_S = 0.1
+FOOT_LOW_M = 0.06          # a contact pins only a foot whose lowest point is this near the floor
+BALANCE_RADIUS_M = 0.12
+BALANCE_SPEED = 0.4        # m/s at most for the balance shift of the pelvis
+GROUP_LIMITS_DEG = {"clavicle": 25.0, "spine": 30.0, "pelvis": 25.0, "pelvis_kick": 40.0}
+
+# offsets in a row with CHAIN_VERTICES spine and neck vertices
+_I = 21 + 6 * CHAIN_VERTICES
+ROW_CLAVICLE, ROW_LIMB, ROW_SWIVEL = _I, _I + 6, _I + 18
+ROW_HAND, ROW_FOOT, ROW_TOE, ROW_HEAD_TOP = _I + 22, _I + 28, _I + 34, _I + 40
+ROW_LENGTH = _I + 43
+_UNITS = [ROW_CLAVICLE, ROW_CLAVICLE + 3, ROW_HAND, ROW_HAND + 3, ROW_FOOT, ROW_FOOT + 3,
+          ROW_TOE, ROW_TOE + 3, ROW_HEAD_TOP]
+_PRIMARY = ((0.0, -1.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, 1.0))   # as motion.mirep
+_FALLBACK = ((0.0, 0.0, -1.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0))
+_LIMB_OF_KIND = {"left_punch": 0, "right_punch": 1, "left_kick": 2, "right_kick": 3}
+
+
+# ----------------------------------------------------------------------------- rows
+
+def resample_chain(points: np.ndarray, count: int = CHAIN_VERTICES) -> np.ndarray:
+    """Polylines ``(F, V, 3)`` re-sampled to ``count`` vertices evenly spaced along their length
+    (first vertex kept; unchanged when V == count)."""
+    f, v, _ = points.shape
+    if v == count:
+        return points
+    seg = np.linalg.norm(np.diff(points, axis=1), axis=-1)
+    cum = np.concatenate([np.zeros((f, 1)), np.cumsum(seg, axis=1)], axis=1)
+    out = np.empty((f, count, 3))
+    for i in range(f):
+        total = cum[i, -1]
+        at = np.linspace(0.0, total, count) if total > 0 else np.zeros(count)
+        for k in range(3):
+            out[i, :, k] = np.interp(at, cum[i], points[i, :, k])
+    return out
+
+
+def rows_of(mi: MIClip) -> list[list[float]]:
+    """Packed rows (plain floats) of a clip with the chains re-sampled to :data:`CHAIN_VERTICES`."""
+    fields = {k: getattr(mi, k) for k in ("root", "pelvis", "chest", "clavicle", "limb_n", "swivel",
+                                          "hand", "foot", "toe", "head_top")}
+    clip = MIClip(spine=resample_chain(mi.spine), neck=resample_chain(mi.neck), fps=mi.fps, **fields)
+    return pack(clip).tolist()
+
+
+def unpack(rows, fps: float = 120.0) -> MIClip:
+    """Adapted rows (``(F, ROW_LENGTH)``) back to an :class:`MIClip`."""
+    r = np.asarray(rows, dtype=np.float64).reshape(-1, ROW_LENGTH)
+    f, v = r.shape[0], CHAIN_VERTICES
+    i = 21
+
+    def take(n, shape):
+        nonlocal i
+        out = r[:, i:i + n].reshape((f,) + shape)
+        i += n
+        return out
+
+    root = r[:, 0:3]
+    pelvis = r[:, 3:12].reshape(f, 3, 3)
+    chest = r[:, 12:21].reshape(f, 3, 3)
+    spine, neck = take(3 * v, (v, 3)), take(3 * v, (v, 3))
+    clavicle, limb_n, swivel = take(6, (2, 3)), take(12, (4, 3)), take(4, (4,))
+    hand, foot, toe, head_top = take(6, (2, 3)), take(6, (2, 3)), take(6, (2, 3)), take(3, (3,))
+    return MIClip(root, pelvis, chest, spine, neck, clavicle, limb_n, swivel, hand, foot, toe, head_top, fps)
+
+
+def _orthonormal(m):
+    """Nearest-ish rotation to a row-major 3x3 whose columns are X, Y, Z: Y kept, X made
+    perpendicular, Z = X x Y."""
+    yx, yy, yz = m[1], m[4], m[7]
+    n = math.sqrt(yx * yx + yy * yy + yz * yz) or 1.0
+    yx, yy, yz = yx / n, yy / n, yz / n
+    xx, xy, xz = m[0], m[3], m[6]
+    d = xx * yx + xy * yy + xz * yz
+    xx, xy, xz = xx - d * yx, xy - d * yy, xz - d * yz
+    n = math.sqrt(xx * xx + xy * xy + xz * xz) or 1.0
+    xx, xy, xz = xx / n, xy / n, xz / n
+    zx, zy, zz = xy * yz - xz * yy, xz * yx - xx * yz, xx * yy - xy * yx
+    return [xx, yx, zx, xy, yy, zy, xz, yz, zz]
+
+
+def blend_rows(a: list, b: list, w: float) -> list:
+    """The row ``w`` of the way from ``a`` to ``b`` (see the module docstring)."""
+    if w <= 0.0:
+        return list(a)
+    if w >= 1.0:
+        return list(b)
+    u = 1.0 - w
+    out = [u * x + w * y for x, y in zip(a, b)]
+    out[3:12] = _orthonormal(out[3:12])
+    out[12:21] = _orthonormal(out[12:21])
+    for i in _UNITS:
+        x, y, z = out[i], out[i + 1], out[i + 2]
+        n = math.sqrt(x * x + y * y + z * z)
+        if n > 1e-9:
+            out[i], out[i + 1], out[i + 2] = x / n, y / n, z / n
+    _blend_swivels(out, a, b, w)
+    return out
+
+
+def _basis(u, primary, fallback):
+    """Swivel reference (r_hat, u x r_hat) of unit limb axis ``u`` (as :func:`motion.mirep.limb_decode`)."""
+    rx, ry, rz = primary
+    d = rx * u[0] + ry * u[1] + rz * u[2]
+    px, py, pz = rx - d * u[0], ry - d * u[1], rz - d * u[2]
+    n = math.sqrt(px * px + py * py + pz * pz)
+    if n < 0.2:
+        rx, ry, rz = fallback
+        d = rx * u[0] + ry * u[1] + rz * u[2]
+        px, py, pz = rx - d * u[0], ry - d * u[1], rz - d * u[2]
+        n = math.sqrt(px * px + py * py + pz * pz)
+    n = n if n > 1e-12 else 1e-12
+    r = (px / n, py / n, pz / n)
+    return r, ik.cross(u, r)
+
+
+def _unit(v):
+    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    return (v[0] / n, v[1] / n, v[2] / n) if n > 1e-12 else None
+
+
+def middle_direction(k: int, n, swivel: float):
+    """Unit direction (parent frame) of limb ``k``'s middle joint off its axis, or None."""
+    u = _unit(n)
+    if u is None:
+        return None
+    r, ur = _basis(u, _PRIMARY[k], _FALLBACK[k])
+    c, s = math.cos(swivel), math.sin(swivel)
+    return (c * r[0] + s * ur[0], c * r[1] + s * ur[1], c * r[2] + s * ur[2])
+
+
+def swivel_towards(k: int, n, m, default: float) -> float:
+    """The swivel that puts limb ``k``'s middle joint (axis ``n``) as near direction ``m`` as
+    possible: keeps the elbow or knee plane when the axis moves (the reference of the swivel
+    switches near its singular direction, the plane must not)."""
+    u = _unit(n)
+    if u is None or m is None:
+        return default
+    d = ik.dot(m, u)
+    perp = (m[0] - d * u[0], m[1] - d * u[1], m[2] - d * u[2])
+    if ik.norm(perp) < 1e-6:
+        return default
+    r, ur = _basis(u, _PRIMARY[k], _FALLBACK[k])
+    return math.atan2(ik.dot(perp, ur), ik.dot(perp, r))
+
+
+def _blend_swivels(out, a, b, w):
+    for k in range(4):
+        i, s = ROW_LIMB + 3 * k, ROW_SWIVEL + k
+        ma = middle_direction(k, a[i:i + 3], a[s])
+        mb = middle_direction(k, b[i:i + 3], b[s])
+        if ma is None or mb is None:
+            d = (b[s] - a[s] + math.pi) % (2 * math.pi) - math.pi
+            out[s] = a[s] + w * d
+            continue
+        m = (ma[0] + w * (mb[0] - ma[0]), ma[1] + w * (mb[1] - ma[1]), ma[2] + w * (mb[2] - ma[2]))
+        out[s] = swivel_towards(k, out[i:i + 3], m, a[s] + w * ((b[s] - a[s] + math.pi) % (2 * math.pi) - math.pi))
+
+
+def _smooth(u: float) -> float:
+    if u <= 0.0:
+        return 0.0
+    if u >= 1.0:
+        return 1.0
+    return u * u * (3.0 - 2.0 * u)
+
+
+def root_axes(m) -> tuple[float, float]:
+    """Facing (fx, fz) on the floor of a pelvis frame (row-major 9 floats): the mean of the pelvis
+    Z axis and up x X, as :func:`motion.clustering.facing` (and the retrieval) compute it."""
+    zx, zz = m[2], m[8]
+    fx, fz = -m[6], m[0]
+    nz = max(math.hypot(zx, zz), 1e-12)
+    nf = max(math.hypot(fx, fz), 1e-12)
+    x, z = zx / nz + fx / nf, zz / nz + fz / nf
+    n = math.hypot(x, z)
+    return (x / n, z / n) if n > 1e-9 else (0.0, 1.0)
+
+
+def _yaw(fx, fz):
+    """Row-major matrix taking local root-frame axes (X left, Y up, Z facing) to world."""
+    return (fz, 0.0, fx, 0.0, 1.0, 0.0, -fx, 0.0, fz)
+
+
+# ----------------------------------------------------------------------------- bodies
+
+class Body:
+    """A character as the per-frame path sees it: its decoder (lengths), layout and joint indices.
+    :meth:`between` makes the body a fraction of the way to another (same topology) by
+    interpolating the decoder's lengths and offsets: exact at both ends, continuous between."""
+
+    def __init__(self, character: Character, layout=None, decoder: PoseDecoder | None = None):
+        self.character = character
+        self.layout = layout if layout is not None else layout_of(build_skeleton(character))
+        self.decoder = decoder if decoder is not None else PoseDecoder(self.layout)
+        p = self.layout.points
+        self.points = p
+        self.leg_scale = self.decoder.leg_scale
+        self.limb_a, self.limb_b = list(self.decoder.a), list(self.decoder.b)
+        self.mass = [(p[name], m) for name, m in ik.MASS_POINTS]
+        self.n_joints = self.layout.skeleton.n_joints
+        self._exact = self.layout
+
+    def between(self, other: "Body", alpha: float, character: Character) -> "Body":
+        a, b = self.decoder, other.decoder
+        if a.spine_joints != b.spine_joints or alpha <= 0.0:
+            return self if alpha < 0.5 else other
+        if alpha >= 1.0:
+            return other
+        d = PoseDecoder.__new__(PoseDecoder)
+        d.__dict__.update(a.__dict__)
+
+        def lerp(x, y):
+            if isinstance(x, (tuple, list)):
+                return type(x)(lerp(u, v) for u, v in zip(x, y))
+            if isinstance(x, float):
+                return x + alpha * (y - x)
+            return x
+
+        for name in ("leg_scale", "spine_base", "neck_base", "clav", "hips", "spine_lengths", "neck_lengths",
+                     "spine_length", "neck_length", "clavicle", "a", "b", "hand", "foot", "toe", "head_top"):
+            setattr(d, name, lerp(getattr(a, name), getattr(b, name)))
+        d.sides = [(d.side_joints[s], d.clav[s], d.clavicle[s], d.hips[s], d.hand[s], d.foot[s], d.toe[s],
+                    d.toe_tips[s]) for s in (0, 1)]
+        d.limbs = [(x, y, x + y, max(abs(x - y), 1e-9), d.primary[k], d.fallback[k])
+                   for k, (x, y) in enumerate(zip(d.a, d.b))]
+        d._packed = None
+        body = Body.__new__(Body)
+        body.__dict__.update(self.__dict__)
+        body.character, body.decoder = character, d
+        body.leg_scale = d.leg_scale
+        body.limb_a, body.limb_b = list(d.a), list(d.b)
+        body._exact = None
+        return body
+
+    def exact_layout(self):
+        """The layout of this body's character (built on demand for a morph in between)."""
+        if self._exact is None:
+            self._exact = layout_of(build_skeleton(self.character))
+        return self._exact
+
+
+# ----------------------------------------------------------------------------- layers
+
+class _Layer:
+    """Something that plays: a clip from a frame (rows, fps) placed in the world, or a held pose.
+
+    Placement: ``root_world = anchor + R (root_row * ls - anchor_src * ls)`` (floor components of
+    the anchor only), pelvis frame ``R @ pelvis``: displacements scale with the character's leg
+    length about the anchor, so a morph never moves the fighter as a whole."""
+
+    def __init__(self, rows, fps, start, yaw, anchor_src, anchor_world, contacts, loop=False):
+        self.rows, self.fps = rows, fps
+        self.frame = float(start)
+        self.last = len(rows) - 1
+        self.yaw = yaw
+        self.anchor_src = anchor_src        # (x, z) normalized by leg length
+        self.anchor_world = anchor_world    # (x, z) metres
+        self.contacts = contacts            # list of (left, right) bools per frame
+        self.loop = loop
+
+    def advance(self, dt):
+        self.frame = min(self.frame + dt * self.fps, float(self.last))
+
+    @property
+    def time(self):
+        return self.frame / self.fps
+
+    def at_end(self):
+        return self.frame >= self.last
+
+    def contact(self, side):
+        return self.contacts[min(int(round(self.frame)), self.last)][side]
+
+    def sample(self, ls, frame=None):
+        f = self.frame if frame is None else frame
+        i = int(f)
+        if i >= self.last:
+            row = list(self.rows[self.last])
+        else:
+            frac = f - i
+            row = blend_rows(self.rows[i], self.rows[i + 1], frac) if frac > 1e-9 else list(self.rows[i])
+        m = self.yaw
+        ax, az = self.anchor_src
+        dx, dy, dz = (row[0] - ax) * ls, row[1] * ls, (row[2] - az) * ls
+        wx = self.anchor_world[0] + m[0] * dx + m[2] * dz
+        wz = self.anchor_world[1] + m[6] * dx + m[8] * dz
+        row[0], row[1], row[2] = wx / ls, dy / ls, wz / ls
+        row[3:12] = ik.mm(m, row[3:12])
+        return row
+
+
+# ----------------------------------------------------------------------------- output
+
+@dataclass
+class Pose:
+    """One adapted frame: world joint positions (joint index -> (x, y, z), m) of the character's
+    skeleton, the adapted representation row, and what the constraint did."""
+
+    positions: dict
+    row: list
+    body: Body
+    time: float
+    state: str
+    effector: tuple | None = None
+    target: tuple | None = None
+    hit: bool = False
+    reached: bool = True
+    groups: tuple = ()
+
+    def array(self) -> np.ndarray:
+        """Positions as ``(J, 3)``."""
+        out = np.empty((self.body.n_joints, 3))
+        for j, p in self.positions.items():
+            out[j] = p
+        return out
+
+    def rotations(self):
+        """Local rotations and translations of the character skeleton (vectorised decode of
+        this row; not on the per-frame path): a :class:`motion.mirep.Decoded` of one frame."""
+        return decode(self.body.exact_layout(), unpack([self.row]))
+
+
+@dataclass
+class HitEvent:
+    """The frame at the clip's hit time: target and effector (world, m), error (m), time (s)."""
+
+    time: float
+    target: tuple
+    effector: tuple
+    error: float
+    reached: bool
+    groups: tuple = ()
+
+
+@dataclass
+class _Strike:
+    kind: str
+    limb: int
+    effector: int
+    hit_frame: float
+    start_frame: float
+    target: tuple
+    mode: str
+    hit_done: bool = False
+    p_hit: tuple | None = None
+    p_hit_ls: float = -1.0
+
+
+@dataclass
+class _Pin:
+    point: tuple
+    release: float = 0.0   # seconds of easing left (0: held)
+    free: bool = False
+
+
+# ----------------------------------------------------------------------------- the adapter
+
+class Adapter:
+    """Per-frame strike control for one fighter (see the module docstring).
+
+    ``character``: the fighter's :class:`~motion.characters.Character`; ``guard``: a one-frame
+    clip (e.g. :func:`motion.retrieval.guard_pose`) held when idle, placed with its root at
+    ``origin`` (x, z) facing ``facing`` (x, z) on the floor.
+    """
+
+    def __init__(self, character: Character, guard: MIClip, *, origin=(0.0, 0.0), facing=(0.0, 1.0),
+                 blend_in: float = BLEND_IN_S, blend_out: float = BLEND_OUT_S, morph_time: float = MORPH_S,
+                 balance: bool = True, body: Body | None = None):
+        self.body = body or Body(character)
+        self.blend_in, self.blend_out, self.morph_time = blend_in, blend_out, morph_time
+        self.balance = balance
+        self.guard_rows = rows_of(guard.frames(slice(0, 1)))
+        self.time = 0.0
+        self.strike_state: _Strike | None = None
+        self.hits: list[HitEvent] = []
+        self._bodies: dict[str, Body] = {character.name: self.body}
+        self._morph = None               # (from Body, to Body, start time, duration)
+        self._pins: dict[int, _Pin] = {}
+        self._prev: _Layer | None = None
+        self._offset = None
+        self._fade = 1.0                 # progress of the cross-fade (1: done)
+        self._fade_time = 0.0
+        self._last_src = None
+        self._last_out = None
+        self._body_now: Body | None = None
+        self._shift = (0.0, 0.0)
+        self._dt = 1 / 120
+        fx, fz = facing
+        n = math.hypot(fx, fz) or 1.0
+        self.layer = self._guard_layer(origin, (fx / n, fz / n))
+
+    # ------------------------------------------------------------------ placement
+
+    def _guard_layer(self, origin, facing) -> _Layer:
+        row = self.guard_rows[0]
+        g = root_axes(row[3:12])
+        # R = yaw(facing) @ yaw(g)^T: the guard's root frame onto the wanted one
+        r = ik.mm(_yaw(*facing), _transpose(_yaw(*g)))
+        return _Layer(self.guard_rows, 120.0, 0, r, (row[0], row[2]), tuple(origin),
+                      [(True, True)], loop=True)
+
+    def root_frame(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """The fighter's current root frame: floor origin under the pelvis (x, z) and facing (x, z)."""
+        row = self._last_out or self.layer.sample(self.body.leg_scale)
+        ls = self.body.leg_scale
+        return (row[0] * ls, row[2] * ls), root_axes(row[3:12])
+
+    def to_world(self, local, root_frame=None):
+        """A point in a root frame (default: the current one; X left, Y up, Z facing) -> world."""
+        (ox, oz), (fx, fz) = root_frame or self.root_frame()
+        x, y, z = local
+        return (ox + fz * x + fx * z, y, oz - fx * x + fz * z)
+
+    def current_pose(self) -> MIClip:
+        """The fighter's current pose as a one-frame clip (what the retrieval searches from)."""
+        row = self._last_out or self.layer.sample(self.body.leg_scale)
+        return unpack([row])
+
+    # ------------------------------------------------------------------ commands
+
+    def strike(self, clip, start_frame: int, hit_frame: int, fit, target_world, *, mode: str = "fixed",
+               root_frame=None) -> None:
+        """Start a strike: database ``clip`` (:class:`motion.database.Clip`) from ``start_frame`` with
+        its hit at ``hit_frame`` (clip frames), ``fit`` (theta, x0, z0: the clip's start root
+        frame onto the fighter's root frame ``root_frame`` at request time, default now), aiming
+        at ``target_world`` (x, y, z). ``mode``: ``"fixed"`` or ``"follow"``."""
+        if mode not in ("fixed", "follow"):
+            raise ValueError(f"mode must be 'fixed' or 'follow', got {mode!r}")
+        if clip.kind not in KINDS:
+            raise ValueError(f"unknown strike kind {clip.kind!r}")
+        target = tuple(float(v) for v in target_world)
+        if len(target) != 3 or not all(math.isfinite(v) for v in target):
+            raise ValueError(f"target must be three finite numbers, got {target_world!r}")
+        if not 0 <= start_frame <= hit_frame < clip.n_frames:
+            raise ValueError(f"frames must satisfy 0 <= start {start_frame} <= hit {hit_frame} < {clip.n_frames}")
+        rows = rows_of(clip.mi)
+        ls = self.body.leg_scale
+        row_s = rows[start_frame]
+        f = root_axes(row_s[3:12])
+        (ox, oz), g = root_frame or self.root_frame()
+        theta, x0, z0 = (fit.theta, fit.x0, fit.z0) if hasattr(fit, "theta") else fit
+        c, s = math.cos(theta), math.sin(theta)
+        local = (f[1], 0.0, -f[0], 0.0, 1.0, 0.0, f[0], 0.0, f[1])     # world -> clip start root frame
+        r = ik.mm(_yaw(*g), ik.mm((c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c), local))
+        wx, wz = ox + g[1] * x0 + g[0] * z0, oz - g[0] * x0 + g[1] * z0
+        contacts = self._contacts(clip.mi, clip.fps)
+        layer = _Layer(rows, clip.fps, start_frame, r, (row_s[0], row_s[2]), (wx, wz), contacts)
+        self._transition(layer, self.blend_in)
+        limb = _LIMB_OF_KIND[clip.kind]
+        self.strike_state = _Strike(clip.kind, limb, self.body.points[HIT_POINT[clip.kind]], float(hit_frame),
+                                    float(start_frame), target, mode)
+
+    def strike_selection(self, selection, db, *, mode: str = "fixed", root_frame=None) -> None:
+        """Start the strike a :class:`motion.retrieval.Selection` chose (target: its request's,
+        in the root frame the search was made from: ``root_frame``, default the current one)."""
+        rf = root_frame or self.root_frame()
+        clip = db.clips[selection.clip_index]
+        self.strike(clip, selection.start_frame, selection.hit_frame, selection.alignment,
+                    self.to_world(selection.request.target, rf), mode=mode, root_frame=rf)
+
+    def set_target(self, target_world) -> None:
+        """Follow mode: the target moved (world). Ignored in fixed mode or after the hit."""
+        st = self.strike_state
+        if st is not None and st.mode == "follow" and not st.hit_done:
+            st.target = tuple(float(v) for v in target_world)
+
+    def switch_character(self, character: Character, duration: float | None = None,
+                         body: Body | None = None) -> None:
+        """Switch to ``character`` now, morphing lengths over ``duration`` s (default ``morph_time``)."""
+        target = body or self._bodies.get(character.name) or Body(character)
+        self._bodies[character.name] = target
+        start = self._current_body()
+        duration = self.morph_time if duration is None else duration
+        if duration <= 0:
+            self.body, self._morph = target, None
+        else:
+            self._morph = (start, target, self.time, duration)
+
+    # ------------------------------------------------------------------ internals
+
+    def _contacts(self, mi: MIClip, fps: float):
+        targets = canonical_targets(self.body.layout, mi)
+        positions = np.zeros((mi.n_frames, self.body.n_joints, 3))
+        for j, v in targets.items():
+            if not isinstance(j, str):
+                positions[:, j] = v
+        mask = detect_contacts(positions, self.body.layout, fps, floor=0.0).mask
+        return [tuple(bool(x) for x in m) for m in mask]
+
+    def _transition(self, layer: _Layer, duration: float) -> None:
+        if self._last_out is not None and duration > 0:
+            self._prev = self.layer
+            self._offset = [o - s for o, s in zip(self._last_out, self._last_src)]
+            self._offset[ROW_SWIVEL:ROW_SWIVEL + 4] = [(d + math.pi) % (2 * math.pi) - math.pi
+                                                       for d in self._offset[ROW_SWIVEL:ROW_SWIVEL + 4]]
+            self._fade, self._fade_time = 0.0, duration
+        else:
+            self._prev, self._fade = None, 1.0
+        self.layer = layer
+
+    def _current_body(self) -> Body:
+        if self._morph is None:
+            return self.body
+        start, end, t0, dur = self._morph
+        u = (self.time - t0) / dur
+        if u >= 1.0:
+            self.body, self._morph = end, None
+            return end
+        if u <= 0.0:
+            return start
+        from .characters import morph as morph_character
+        alpha = _smooth(u)
+        return start.between(end, alpha, morph_character(start.character, end.character, alpha))
+
+    # ------------------------------------------------------------------ the frame
+
+    def step(self, dt: float) -> Pose:
+        """Advance ``dt`` seconds and return the adapted pose."""
+        old_body = self._body_now or self.body
+        self._dt = dt
+        self.time += dt
+        body = self._current_body()
+        self._body_now = body
+        ls = body.leg_scale
+        st = self.strike_state
+        layer = self.layer
+        hit_now = False
+        if st is not None and not st.hit_done and layer.frame + dt * layer.fps >= st.hit_frame:
+            layer.frame = st.hit_frame          # play the hit frame itself
+            hit_now = True
+        else:
+            layer.advance(dt)
+        if self._prev is not None:
+            self._prev.advance(dt)
+            self._fade = min(1.0, self._fade + dt / self._fade_time)
+        # foot pins scale with the character about the strike's anchor
+        if old_body is not body and abs(old_body.leg_scale - ls) > 0:
+            k = ls / old_body.leg_scale
+            ax, az = layer.anchor_world
+            for pin in self._pins.values():
+                x, y, z = pin.point
+                pin.point = (ax + (x - ax) * k, y * k, az + (z - az) * k)
+
+        # 1. sample and blend
+        src = layer.sample(ls)
+        if self._prev is not None and self._fade < 1.0:
+            old = [a + b for a, b in zip(self._prev.sample(ls), self._offset)]
+            row = blend_rows(old, src, _smooth(self._fade))
+        else:
+            self._prev = None
+            row = src
+        self._last_src = row
+        row = list(row)
+        dec = body.decoder
+        pos = dec.positions_from_row(row, CHAIN_VERTICES, CHAIN_VERTICES)
+
+        # 2. feet: pins and pelvis drop
+        pins = self._update_pins(body, pos, layer, dt, st)
+        drop = self._pelvis_drop(body, pos, pins)
+        if drop > 0.0:
+            row[1] -= drop / ls
+            pos = {j: (p[0], p[1] - drop, p[2]) for j, p in pos.items()}
+
+        # 3-4. constraint and IK
+        effector = target = None
+        reached, groups = True, ()
+        if st is not None:
+            e = pos[st.effector]
+            p = (e[0], e[1] + drop, e[2])
+            w = self._weight(st, layer)
+            if hit_now:
+                target = st.target
+            elif w > 0.0:
+                ph = self._hit_point(st, layer, body)
+                d = ik.sub(st.target, ph)
+                target = (p[0] + w * d[0], p[1] + w * d[1], p[2] + w * d[2])
+            if target is not None:
+                pos, reached, groups = self._reach(body, row, pos, st, target)
+                if self.balance and pins:
+                    pos, reached = self._balance(body, row, pos, st, target, pins, reached)
+            effector = pos[st.effector]
+        elif self.balance and pins:
+            pos, _ = self._balance(body, row, pos, None, None, pins, True)
+
+        # 5. planted legs last
+        for side, pin in pins.items():
+            if st is not None and st.limb == 2 + side:
+                continue
+            pos = self._solve_leg(body, row, pos, side, pin)
+
+        self._last_out = row
+        if hit_now:
+            st.hit_done = True
+            err = ik.norm(ik.sub(effector, st.target))
+            self.hits.append(HitEvent(self.time, st.target, effector, err, reached, groups))
+        state = "idle" if st is None else "strike"
+        pose = Pose(pos, row, body, self.time, state, effector, target, hit_now, reached, groups)
+        self._schedule(layer)
+        return pose
+
+    def _schedule(self, layer: _Layer) -> None:
+        """Blend out to the guard near the clip's end; the strike is over when the clip is."""
+        if self.strike_state is None:
+            return
+        remaining = (layer.last - layer.frame) / layer.fps
+        if remaining <= self.blend_out:
+            ls = self.body.leg_scale
+            last = layer.sample(ls, float(layer.last))
+            origin = (last[0] * ls, last[2] * ls)
+            guard = self._guard_layer(origin, root_axes(last[3:12]))
+            self._transition(guard, max(remaining, 1e-3))
+            self.strike_state = None
+
+    def _weight(self, st: _Strike, layer: _Layer) -> float:
+        f = layer.frame
+        fps = layer.fps
+        if not st.hit_done:
+            span = max(st.hit_frame - st.start_frame, MIN_APPROACH_S * fps)
+            return _smooth((f - (st.hit_frame - span)) / span)
+        return 1.0 - _smooth((f - st.hit_frame) / (RECOVERY_S * fps))
+
+    def _hit_point(self, st: _Strike, layer: _Layer, body: Body):
+        if st.p_hit is None or st.p_hit_ls != body.leg_scale:
+            row = layer.sample(body.leg_scale, st.hit_frame)
+            st.p_hit = body.decoder.positions_from_row(row, CHAIN_VERTICES, CHAIN_VERTICES)[st.effector]
+            st.p_hit_ls = body.leg_scale
+        return st.p_hit
+
+    def _update_pins(self, body: Body, pos, layer: _Layer, dt: float, st) -> dict:
+        out = {}
+        p = body.points
+        for side, name in enumerate(("left", "right")):
+            if st is not None and st.limb == 2 + side:
+                self._pins.pop(side, None)
+                continue
+            ankle = pos[p[f"{name}_ankle"]]
+            low = min(pos[p[f"{name}_toe"]][1], pos[p.get(f"{name}_toe_tip", p[f"{name}_toe"])][1])
+            pin = self._pins.get(side)
+            contact = layer.contact(side)
+            if contact and pin is not None and not pin.free:
+                out[side] = pin
+            elif contact and low < FOOT_LOW_M and (pin is None or pin.free):
+                pin = self._pins[side] = _Pin(ankle)
+                out[side] = pin
+            elif pin is not None:
+                if not pin.free:
+                    pin.free, pin.release = True, FOOT_RELEASE_S
+                pin.release -= dt
+                if pin.release <= 0.0:
+                    del self._pins[side]
+                else:
+                    out[side] = pin
+        return out
+
+    def _pelvis_drop(self, body: Body, pos, pins) -> float:
+        drop = 0.0
+        p = body.points
+        for side, pin in pins.items():
+            hip = pos[p["left_hip" if side == 0 else "right_hip"]]
+            reach = ik.REACH * (body.limb_a[2 + side] + body.limb_b[2 + side])
+            vx, vy, vz = ik.sub(hip, pin.point)
+            if vx * vx + vy * vy + vz * vz <= reach * reach:
+                continue
+            disc = reach * reach - vx * vx - vz * vz
+            need = vy - math.sqrt(disc) if disc >= 0 else vy
+            if pin.free:
+                need *= pin.release / FOOT_RELEASE_S
+            drop = max(drop, need)
+        return drop
+
+    def _limb_frame(self, row, limb):
+        fp = row[3:12]
+        return ik.mm(fp, row[12:21]) if limb < 2 else tuple(fp)
+
+    def _apply_limb(self, body: Body, row, pos, limb: int, n) -> dict:
+        """Write limb ``limb``'s normalized vector ``n`` into ``row`` and move its joints in ``pos``."""
+        i = ROW_LIMB + 3 * limb
+        sw = ROW_SWIVEL + limb
+        row[sw] = swivel_towards(limb, n, middle_direction(limb, row[i:i + 3], row[sw]), row[sw])
+        row[i], row[i + 1], row[i + 2] = n
+        p = body.points
+        side = ("left", "right")[limb % 2]
+        names = ("shoulder", "elbow", "wrist", "hand") if limb < 2 else ("hip", "knee", "ankle", "toe")
+        j0, j1, j2, j3 = (p[f"{side}_{x}"] for x in names)
+        frame = self._limb_frame(row, limb)
+        mid, end = body.decoder._limb(limb, pos[j0], frame, n[0], n[1], n[2], row[ROW_SWIVEL + limb])
+        shift = ik.sub(end, pos[j2])
+        pos = dict(pos)
+        pos[j1], pos[j2] = mid, end
+        pos[j3] = ik.add(pos[j3], shift)
+        tip = p.get(f"{side}_toe_tip")
+        if limb >= 2 and tip is not None:
+            pos[tip] = ik.add(pos[tip], shift)
+        return pos
+
+    def _reach(self, body: Body, row, pos, st: _Strike, target):
+        limb = st.limb
+        p = body.points
+        side = ("left", "right")[limb % 2]
+        root_joint = p[f"{side}_shoulder"] if limb < 2 else p[f"{side}_hip"]
+        a, b = body.limb_a[limb], body.limb_b[limb]
+        n, reached, _ = ik.limb_reach(pos[root_joint], self._limb_frame(row, limb), target, a, b)
+        if reached:
+            return self._apply_limb(body, row, pos, limb, n), True, ()
+        # hybrid CCD over body groups
+        limits = {k: math.radians(v) for k, v in GROUP_LIMITS_DEG.items()}
+        if limb < 2:
+            groups = [ik.Group("clavicle", pos[p[f"{side}_clavicle"]], limits["clavicle"]),
+                      ik.Group("spine", pos[p["spine_base"]], limits["spine"]),
+                      ik.Group("pelvis", pos[p["pelvis"]], limits["pelvis"])]
+        else:
+            other = ("right", "left")[limb % 2]
+            groups = [ik.Group("pelvis", pos[p[f"{other}_hip"]], limits["pelvis_kick"])]
+        carried = {"root": pos[p["pelvis"]]}
+        reach = ik.REACH * (a + b)
+        _, _, _ = ik.reach_with_groups(pos[root_joint], target, reach, groups, carried)
+        used = tuple(g.name for g in groups if g.used > 0)
+        if used:
+            ankles = {k: pos[p[f"{x}_ankle"]] for k, x in ((2, "left"), (3, "right")) if k != limb}
+            self._write_groups(body, row, groups, carried["root"], limb)
+            pos = body.decoder.positions_from_row(row, CHAIN_VERTICES, CHAIN_VERTICES)
+            if "pelvis" in used:     # the lean is of the body above the legs: feet stay put
+                for k, ankle in ankles.items():
+                    n2, _, _ = ik.limb_reach(pos[p[("left_hip", "right_hip")[k - 2]]], tuple(row[3:12]), ankle,
+                                             body.limb_a[k], body.limb_b[k])
+                    pos = self._apply_limb(body, row, pos, k, n2)
+        n, reached, _ = ik.limb_reach(pos[root_joint], self._limb_frame(row, limb), target, a, b)
+        return self._apply_limb(body, row, pos, limb, n), reached, used
+
+    def _write_groups(self, body: Body, row, groups, root, limb) -> None:
+        ls = body.leg_scale
+        fp = tuple(row[3:12])
+        cr = tuple(row[12:21])
+        fc = ik.mm(fp, cr)
+        r_pel = ik.world_rotation_of(groups, "pelvis")
+        r_ch = ik.world_rotation_of(groups, "chest")
+        r_cl = ik.world_rotation_of(groups, "clavicle")
+        fp2 = ik.mm(r_pel, fp)
+        q = ik.mtm(fp2, ik.mm(r_ch, fp))
+        row[3:12] = fp2
+        row[12:21] = ik.mm(q, cr)
+        for k in range(21, 21 + 3 * CHAIN_VERTICES, 3):
+            row[k:k + 3] = ik.mv(q, row[k:k + 3])
+        row[0], row[1], row[2] = root[0] / ls, root[1] / ls, root[2] / ls
+        if limb < 2:
+            fc2 = ik.mm(r_ch, fc)
+            i = ROW_CLAVICLE + 3 * limb
+            world = ik.mv(r_cl, ik.mv(fc, row[i:i + 3]))
+            row[i:i + 3] = ik.mtv(fc2, world)
+
+    def _balance(self, body: Body, row, pos, st, target, pins, reached):
+        supports = [pin.point for pin in pins.values() if not pin.free]
+        com = ik.center_of_mass(pos, body.mass)
+        wx, wz = ik.balance_shift(com, supports, BALANCE_RADIUS_M)
+        # the shift follows its goal at a bounded speed: the support changes when a foot lands
+        bx, bz = self._shift
+        step = BALANCE_SPEED * self._dt
+        ex, ez = wx - bx, wz - bz
+        e = math.hypot(ex, ez)
+        if e > step:
+            ex, ez = ex * step / e, ez * step / e
+        self._shift = (bx + ex, bz + ez)
+        dx, dz = self._shift[0] - bx, self._shift[1] - bz
+        dx, dz = self._shift
+        if dx == 0.0 and dz == 0.0:
+            return pos, reached
+        ls = body.leg_scale
+        saved = list(row)
+        row[0] += dx / ls
+        row[2] += dz / ls
+        moved = {j: (q[0] + dx, q[1], q[2] + dz) for j, q in pos.items()}
+        if st is None:
+            return moved, reached
+        limb = st.limb
+        side = ("left", "right")[limb % 2]
+        root_joint = body.points[f"{side}_shoulder"] if limb < 2 else body.points[f"{side}_hip"]
+        n, ok, _ = ik.limb_reach(moved[root_joint], self._limb_frame(row, limb), target,
+                                 body.limb_a[limb], body.limb_b[limb])
+        if reached and not ok:      # balance must not cost the hit
+            row[:] = saved
+            return pos, reached
+        return self._apply_limb(body, row, moved, limb, n), ok
+
+    def _solve_leg(self, body: Body, row, pos, side: int, pin: _Pin):
+        p = body.points
+        name = ("left", "right")[side]
+        ankle = pos[p[f"{name}_ankle"]]
+        goal = pin.point
+        if pin.free:
+            u = _smooth(1.0 - pin.release / FOOT_RELEASE_S)
+            goal = tuple(g + u * (a - g) for g, a in zip(goal, ankle))
+        if ik.norm(ik.sub(goal, ankle)) < 1e-7:
+            return pos
+        limb = 2 + side
+        n, _, _ = ik.limb_reach(pos[p[f"{name}_hip"]], tuple(row[3:12]), goal, body.limb_a[limb], body.limb_b[limb])
+        return self._apply_limb(body, row, pos, limb, n)
+
+
+def _transpose(m):
+    return (m[0], m[3], m[6], m[1], m[4], m[7], m[2], m[5], m[8])
+
+
+__all__ = ["Adapter", "Body", "Pose", "HitEvent", "blend_rows", "rows_of", "unpack", "resample_chain",
+           "root_axes", "CHAIN_VERTICES", "ROW_LENGTH", "BLEND_IN_S", "BLEND_OUT_S", "RECOVERY_S", "MORPH_S",
+           "BALANCE_RADIUS_M", "GROUP_LIMITS_DEG"]

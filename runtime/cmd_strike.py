@@ -1,0 +1,98 @@
+"""`vrfighter motion strike`: retrieval plus adaptation for one strike, written as BVH.
+
+``register_strike(motion_subparsers)`` adds ``strike`` to the ``motion`` group (runtime/cmd_motion.py
+calls it); ``register(subparsers)`` adds a standalone ``vrfighter strike`` with the same options.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+
+def _options(parser) -> None:
+    parser.add_argument("--character", required=True, metavar="NAME", help="a character of the library")
+    parser.add_argument("--characters-file", metavar="TOML", help="character library (default: the shipped one)")
+    parser.add_argument("--limb", required=True, help="left_hand, right_hand, left_foot or right_foot")
+    parser.add_argument("--target", required=True, nargs=3, type=float, metavar=("X", "Y", "Z"),
+                        help="target in the fighter's root frame (m; X left, Y up, Z forward)")
+    parser.add_argument("--mode", choices=("fixed", "follow"), default="fixed")
+    parser.add_argument("--out", metavar="OUT.bvh", help="write the adapted strike as BVH")
+    parser.add_argument("--cache", metavar="NPZ", help="database cache file (default: in the data dir's user cache)")
+    parser.add_argument("--fps", type=float, default=120.0, help="adaptation frame rate (default 120)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.set_defaults(func=run)
+
+
+def register_strike(motion_sub) -> None:
+    """Add ``strike`` to the ``motion`` subcommand group."""
+    _options(motion_sub.add_parser("strike", help="retrieve and adapt one strike to a target, write BVH"))
+
+
+def register(sub) -> None:
+    """Add a standalone ``strike`` subcommand (same as ``motion strike``)."""
+    _options(sub.add_parser("strike", help="retrieve and adapt one strike to a target, write BVH"))
+
+
+def run(args) -> int:
+    import numpy as np
+
+    from calibration.library import CHARACTERS_FILE
+    from motion.adaptation import Adapter, unpack
+    from motion.bvh import write_bvh
+    from motion.characters import CharacterError, find_character, load_characters
+    from motion.dbcache import open_database
+    from motion.mirep import decode
+    from motion.retrieval import Request, RequestError, Retriever, guard_pose
+
+    from .datadir import DataDirError, resolve_data_dir
+
+    try:
+        data = resolve_data_dir(getattr(args, "data", None))
+        chars = load_characters(args.characters_file or CHARACTERS_FILE)
+        character = find_character(chars, args.character)
+        request = Request.make(args.limb, args.target)
+    except (DataDirError, CharacterError, RequestError, KeyError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    cache = Path(args.cache) if args.cache else None
+    db = open_database(data.path, cache)
+    retriever = Retriever(db, chars)
+    adapter = Adapter(character, guard_pose(db))
+    dt = 1.0 / args.fps
+    adapter.step(dt)
+    rows, times = [adapter._last_out], []
+    root = adapter.root_frame()
+    selection = retriever.search(adapter.current_pose(), character, request)
+    adapter.strike_selection(selection, db, mode=args.mode, root_frame=root)
+    while adapter.strike_state is not None or adapter._prev is not None:
+        start = time.perf_counter()
+        pose = adapter.step(dt)
+        times.append(time.perf_counter() - start)
+        rows.append(pose.row)
+        if len(rows) > 100000:
+            break
+    hit = adapter.hits[-1] if adapter.hits else None
+    if args.out:
+        decoded = decode(adapter.body.exact_layout(), unpack(rows, args.fps))
+        write_bvh(args.out, decoded.to_motion(args.fps, source="vrfighter motion strike"))
+    result = {
+        "clip": selection.clip, "actor": selection.actor, "kind": selection.kind, "character": character.name,
+        "mode": args.mode, "target": list(request.target),
+        "hit_error_m": None if hit is None else round(hit.error, 6),
+        "reached": bool(hit.reached) if hit else False, "groups": list(hit.groups) if hit else [],
+        "frames": len(times), "search_ms": round(selection.search_ms, 3),
+        "frame_us_median": round(statistics.median(times) * 1e6, 1),
+        "frame_us_max": round(max(times) * 1e6, 1), "out": args.out,
+    }
+    if args.json:
+        json.dump(result, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        for k, v in result.items():
+            print(f"{k:<16} {v}")
+    del np
+    return 0
