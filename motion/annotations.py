@@ -70,7 +70,6 @@ from __future__ import annotations
 import difflib
 import math
 import os
-import tempfile
 import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path, PurePosixPath
@@ -78,6 +77,7 @@ from typing import Iterable
 
 import numpy as np
 
+from .atomic import write_atomic
 from .strikes import KINDS, Strike
 
 SIDECAR_SUFFIX = ".strikes.toml"
@@ -219,20 +219,7 @@ def write_sidecar(path: str | os.PathLike, strikes: Iterable[Strike], fps: float
     if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be a positive number, got {fps!r}")
     text = format_sidecar(strikes, fps, take=take, mode=mode)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    return path
+    return write_atomic(path, lambda fh: fh.write(text))
 
 
 # ----------------------------------------------------------------------------- reading

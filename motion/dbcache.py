@@ -31,7 +31,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 import time
 import warnings
 import zipfile
@@ -42,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from .clustering import DEFAULT_LINKS, POSE_POINTS, Clustering
+from .atomic import write_atomic
 from .database import (MI_FIELDS, POSE_RATE_HZ, Database, Previous, Progress, TakeData,
                        build_database)
 from .model import Skeleton
@@ -158,23 +158,8 @@ def save_cache(db: Database, path: str | os.PathLike) -> Path:
     ValueError for a :meth:`~motion.database.Database.select` subset (its takes and clips differ)."""
     if db.subset:
         raise ValueError("a subset of a database (Database.select) cannot be saved as its cache")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     arrays = cache_arrays(db)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    return path
+    return write_atomic(path, lambda fh: np.savez(fh, **arrays), binary=True)
 
 
 # ----------------------------------------------------------------------------- reading
