@@ -25,6 +25,8 @@ def register(sub) -> None:
     parser = sub.add_parser("run", help="run the rig (--sim: laptop mode with the simulated tracker)")
     parser.add_argument("--sim", action="store_true", help="laptop mode: simulated tracker, windowed")
     parser.add_argument("--json", action="store_true", help="print the motion survey as JSON")
+    parser.add_argument("--no-fetch", action="store_true",
+                        help="do not download the default datasets when no data directory exists yet")
     parser.set_defaults(func=run)
 
 
@@ -67,10 +69,22 @@ def run(args) -> int:
     except DataDirError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    if not data.exists and not args.no_fetch:
+        # a fresh machine: fill the user cache from the datasets' public sources first
+        from .datasets import fetch, load_manifest
+
+        print(f"no motion-capture data yet; downloading the default datasets into {data.path}", file=sys.stderr)
+        report = fetch(load_manifest(), data.path, progress=not args.json)
+        print(report.summary(), file=sys.stderr)
+        data = resolve_data_dir(getattr(args, "data", None))
     if not data.exists:
         print(f"error: {data.describe()}", file=sys.stderr)
         return 2
     result = survey(data.path)
+    if not result["takes"]:
+        print(f"error: no motion-capture takes under {data.path} ({len(result['errors'])} unreadable); run "
+              "`vrfighter data fetch` (needs the network) or point --data / VRFIGHTER_DATA at a copy", file=sys.stderr)
+        return 2
     if args.json:
         json.dump({"data": str(data.path), **result}, sys.stdout, indent=2)
         sys.stdout.write("\n")

@@ -127,3 +127,16 @@ def test_bench_json_has_figures_and_units(mocap_dir):
     out = json.loads(vrfighter("--data", mocap_dir, "bench", "--quick", "--json").stdout)
     for name in ("bvh_parse_fps", "bvh_read_fps", "fk_fps", "bvhio_parse_fps"):
         assert out[name] > 0 and out["units"][name] == "frames/s"
+
+
+def test_run_sim_without_any_data_says_how_to_get_it(tmp_path, monkeypatch, capsys):
+    import runtime.datadir
+    from runtime import cli
+
+    monkeypatch.delenv("VRFIGHTER_DATA", raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.setattr(runtime.datadir, "checkout_data_dir", lambda root: None)
+    assert cli.main(["run", "--sim", "--no-fetch"]) == 2
+    err = capsys.readouterr().err
+    assert str(tmp_path / "cache" / "vrfighter" / "mocap") in err and "vrfighter data fetch" in err
