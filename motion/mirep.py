@@ -73,31 +73,9 @@ def _apply_t(frames: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The minimal rotations taking unit vectors ``a`` to unit vectors ``b``, ``(..., 3, 3)``.
-
-    ``R = I + [k]x + (k k^T - |k|^2 I) / (1 + a.b)`` with ``k = a x b``; for opposite vectors a
-    half turn about an axis perpendicular to ``a``.
-    """
-    k = np.cross(a, b)
-    c = np.einsum("...i,...i->...", a, b)
-    opposite = c < -1.0 + 1e-9
-    inv = 1.0 / np.where(opposite, 1.0, 1.0 + c)
-    r = (k[..., :, None] * k[..., None, :]) * inv[..., None, None]
-    diagonal = 1.0 - np.einsum("...i,...i->...", k, k) * inv
-    for i in range(3):
-        r[..., i, i] += diagonal
-    r[..., 0, 1] -= k[..., 2]
-    r[..., 0, 2] += k[..., 1]
-    r[..., 1, 0] += k[..., 2]
-    r[..., 1, 2] -= k[..., 0]
-    r[..., 2, 0] -= k[..., 1]
-    r[..., 2, 1] += k[..., 0]
-    if np.any(opposite):
-        aa = a[opposite]
-        helper = np.where(np.abs(aa[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
-        n = _normalize(np.cross(aa, helper))
-        r[opposite] = 2 * n[:, :, None] * n[:, None, :] - np.eye(3)
-    return r
+    """The minimal rotations taking unit vectors ``a`` to unit vectors ``b``, ``(..., 3, 3)``; for
+    opposite vectors a half turn about an axis perpendicular to ``a`` (matrices of :func:`_quat_swing`)."""
+    return _quat_to_matrix(_quat_swing(a, b))
 
 
 def _quat_from_matrix(m: np.ndarray) -> np.ndarray:
@@ -125,7 +103,7 @@ def _quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def _quat_swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Minimal rotations taking unit vectors ``a`` to ``b`` as quaternions: ``(a x b, 1 + a.b)``
-    normalized; a half turn about a perpendicular axis for opposite vectors (see :func:`swing`)."""
+    normalized; a half turn about a perpendicular axis for opposite vectors."""
     q = np.concatenate([np.cross(a, b), 1.0 + np.einsum("...i,...i->...", a, b)[..., None]], axis=-1)
     opposite = q[..., 3] < 1e-9
     if np.any(opposite):
@@ -669,11 +647,6 @@ def pack(clip: MIClip) -> np.ndarray:
     """All fields of every frame in one row, ``(F, D)``, in :data:`_ARRAY_FIELDS` order (matrices
     row-major), for the plain-float per-frame decoder."""
     return np.concatenate([getattr(clip, k).reshape(clip.n_frames, -1) for k in _ARRAY_FIELDS], axis=1)
-
-
-def _mv(m, x, y, z):
-    """Row-major 3x3 ``m`` (9 floats) times (x, y, z)."""
-    return (m[0] * x + m[1] * y + m[2] * z, m[3] * x + m[4] * y + m[5] * z, m[6] * x + m[7] * y + m[8] * z)
 
 
 def _mm(a, b):

@@ -26,3 +26,16 @@ def mocap_dir() -> Path:
     if found is None:
         pytest.skip("no motion-capture data: set VRFIGHTER_DATA or place ../shared/mocap beside the checkout")
     return found
+
+
+@pytest.fixture(scope="module")
+def ctx():
+    """A headless (EGL) moderngl context for the render tests, one per module (skips without GL)."""
+    from runtime.render.context import RenderContextError, create_headless_context
+
+    try:
+        context = create_headless_context()
+    except RenderContextError as err:
+        pytest.skip(f"no headless OpenGL: {err}")
+    yield context
+    context.release()

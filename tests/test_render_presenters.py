@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 
 from runtime.render import context as render_context
-from runtime.render.context import (FALLBACK_CHAIN, RenderContextError, create_headless_context,
-                                    fallback_mode)
+from runtime.render.context import FALLBACK_CHAIN, fallback_mode
 from runtime.render.presenters import (GL_BACK, GL_BACK_LEFT, GL_BACK_RIGHT, MODES, FrameSequentialPresenter,
                                        OffscreenTarget, QuadBufferPresenter, make_presenter)
 from runtime.render.scene import FighterPose, Scene, SceneState
@@ -19,16 +18,6 @@ from runtime.render.still import default_rig, mannequin
 from runtime.render.views import wall_views
 
 SIZE = (96, 72)
-
-
-@pytest.fixture(scope="module")
-def ctx():
-    try:
-        context = create_headless_context()
-    except RenderContextError as err:
-        pytest.skip(f"no headless OpenGL: {err}")
-    yield context
-    context.release()
 
 
 class Recorder:

@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime.render.context import RenderContextError, create_headless_context
 from runtime.render.presenters import MonoPresenter, OffscreenTarget
 from runtime.render.scene import (BACKGROUND, CHARACTER_COLOURS, HEAD_COLOUR, TARGET_COLOUR, FighterPose,
                                   Scene, SceneState, character_colour)
@@ -15,16 +14,6 @@ from runtime.render.views import OperatorCamera, StereoViews, wall_views
 
 SIZE = (320, 240)
 BG = np.round(np.asarray(BACKGROUND) * 255).astype(int)
-
-
-@pytest.fixture(scope="module")
-def ctx():
-    try:
-        context = create_headless_context()
-    except RenderContextError as err:
-        pytest.skip(f"no headless OpenGL: {err}")
-    yield context
-    context.release()
 
 
 def render(ctx, scene, view, size=SIZE, operator=False):

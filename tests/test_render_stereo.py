@@ -7,7 +7,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime.render.context import RenderContextError, create_headless_context
 from runtime.render.presenters import (DUBOIS_LEFT, DUBOIS_RIGHT, AnaglyphPresenter, MonoPresenter,
                                        OffscreenTarget, make_presenter, output_size)
 from runtime.render.scene import BACKGROUND, FighterPose, Scene, SceneState
@@ -15,16 +14,6 @@ from runtime.render.still import default_rig, mannequin
 from runtime.render.views import OperatorCamera, Screen, StereoViews, eye_positions, wall_views
 
 EYE = (160, 120)
-
-
-@pytest.fixture(scope="module")
-def ctx():
-    try:
-        context = create_headless_context()
-    except RenderContextError as err:
-        pytest.skip(f"no headless OpenGL: {err}")
-    yield context
-    context.release()
 
 
 @pytest.fixture(scope="module")

@@ -12,20 +12,9 @@ import pytest
 
 from conftest import REPO
 from runtime import cmd_render
-from runtime.render.context import RenderContextError, create_headless_context
 from runtime.render.still import (StillError, default_rig, load_still_rig, mannequin, parse_pose_spec,
                                   place_in_room, render_still, still_state)
 from runtime.render.views import OperatorCamera, Screen, eye_positions, wall_views
-
-
-@pytest.fixture(scope="module")
-def ctx():
-    try:
-        context = create_headless_context()
-    except RenderContextError as err:
-        pytest.skip(f"no headless OpenGL: {err}")
-    yield context
-    context.release()
 
 
 def render_still_cli(*argv, data=None):
