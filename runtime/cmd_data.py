@@ -6,6 +6,8 @@
   the manifest's files (:func:`runtime.datasets.fetch`). The destination is ``--dest``, else the
   top-level ``--data`` when given, else the user cache directory (the last rule of the data
   directory resolution, so later commands find the files without options).
+- ``vrfighter data survey [--json]``: load every take and list its frames, rate, duration and
+  performer size (bad files are reported and skipped).
 
 Exit codes: 0 success, 1 some file failed (fetch) or the data directory is missing (where),
 2 bad arguments (unknown dataset, unusable ``--data``, unreadable manifest).
@@ -17,6 +19,11 @@ import argparse
 import json
 import sys
 from pathlib import Path
+
+from motion.bodymap import find_body_map
+from motion.errors import BodyMapError, MotionFormatError
+from motion.io import FORMATS, load_motion
+from motion.morphology import measure
 
 from . import datadir, datasets
 
@@ -59,6 +66,11 @@ def register(subparsers) -> None:
     fetch.add_argument("--no-progress", action="store_true", help="no progress bar")
     fetch.add_argument("--json", action="store_true", help="print the report as JSON")
     fetch.set_defaults(func=run_fetch)
+
+    survey_p = sub.add_parser(
+        "survey", help="load every take of the data directory and list performers, takes and sizes")
+    survey_p.add_argument("--json", action="store_true", help="print the survey as JSON")
+    survey_p.set_defaults(func=run_survey)
 
 
 def _error(message: str) -> int:
@@ -123,3 +135,62 @@ def run_fetch(args: argparse.Namespace) -> int:
                 print(r.describe())
         print(report.summary())
     return 0 if report.ok else 1
+
+
+def motion_files(data_dir: Path) -> list[Path]:
+    """Every take under ``data_dir`` (.bvh and .amc; ASF skeletons are read with their AMC)."""
+    return sorted(p for p in data_dir.rglob("*")
+                  if p.is_file() and p.suffix.lower() in FORMATS and p.suffix.lower() != ".asf")
+
+
+def survey(data_dir: Path) -> dict:
+    """Load every take; returns ``{"takes": [...], "errors": [...]}`` with per-take facts in metres."""
+    takes, errors = [], []
+    for path in motion_files(data_dir):
+        rel = str(path.relative_to(data_dir))
+        try:
+            motion = load_motion(path)
+        except MotionFormatError as err:
+            errors.append({"file": rel, "error": str(err)})
+            continue
+        entry = {"file": rel, "frames": motion.n_frames, "fps": round(motion.fps, 3),
+                 "seconds": round(motion.duration, 2), "joints": len(motion.skeleton.channel_joints)}
+        try:
+            morphology = measure(motion.skeleton, find_body_map(motion.skeleton))
+            entry["height_m"] = round(morphology.height_m, 3)
+            entry["leg_m"] = round(morphology.leg, 3)
+        except BodyMapError as err:
+            entry["body_map_error"] = str(err)
+        takes.append(entry)
+    return {"takes": takes, "errors": errors}
+
+
+
+def run_survey(args: argparse.Namespace) -> int:
+    """Print what every take is (frames, rate, size); bad files are reported and skipped."""
+    try:
+        data = datadir.resolve_data_dir(getattr(args, "data", None))
+    except datadir.DataDirError as err:
+        return _error(str(err))
+    if not data.exists:
+        print(f"error: {data.describe()}", file=sys.stderr)
+        return 2
+    result = survey(data.path)
+    if not result["takes"]:
+        print(f"error: no motion-capture takes under {data.path} ({len(result['errors'])} unreadable); run "
+              "`vrfighter data fetch` (needs the network) or point --data / VRFIGHTER_DATA at a copy", file=sys.stderr)
+        return 2
+    if args.json:
+        json.dump({"data": str(data.path), **result}, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return 0
+    print(data.describe())
+    print(f"{'take':<62} {'frames':>7} {'fps':>6} {'s':>6} {'height m':>9} {'leg m':>6}")
+    for t in result["takes"]:
+        print(f"{t['file']:<62} {t['frames']:>7} {t['fps']:>6.0f} {t['seconds']:>6.1f} "
+              f"{t.get('height_m', float('nan')):>9.2f} {t.get('leg_m', float('nan')):>6.3f}")
+    for e in result["errors"]:
+        print(f"skipped: {e['error']}")
+    total = sum(t["frames"] for t in result["takes"])
+    print(f"{len(result['takes'])} takes, {total} frames loaded; {len(result['errors'])} skipped")
+    return 0

@@ -1,102 +1,164 @@
 """`vrfighter run`: the rig.
 
-The interactive runtime (tracker -> head target -> fighter -> renderer) is built by later issues.
-Until then ``run --sim`` runs the most complete pipeline that exists: it resolves the data
-directory, loads every motion-capture take in it, and prints what the fighter would be animated
-from (performers, takes, sizes). Bad files are reported and skipped, never fatal.
+    vrfighter run [--rig FILE] [--sim [--motion MODEL] [--hide START:END[:IDS]]] [--headless]
+                  [--no-render] [--duration S] [--commands FILE] [--character NAME]
+                  [--stereo MODE] [--view wall|operator] [--mode follow|fixed] [--log FILE]
+                  [--report DIR | --no-report] [--json]
+
+On the wall (``--rig wall``): the real tracker's datagrams on the rig's port, the stereo
+renderer full screen, the supervisor's keys on this terminal and in the window. ``--sim`` is the
+laptop mode (default rig ``laptop``): a simulated tracker sends real DTrack datagrams over UDP
+loopback. Without a display (no ``DISPLAY``/``WAYLAND_DISPLAY``) ``--sim`` runs headless: a
+20 s session with the shipped demo command script (``runtime/scripts/demo.txt``) unless
+``--commands``/``--duration`` say otherwise, rendered offscreen. At the end the session log is
+summarised by ``vrfighter report`` into ``--report DIR`` (default: beside the log) and the
+summary is printed. See :mod:`runtime.session` for the threads and the frame loop.
+
+Exit codes: 0 the session ran (whatever happened in it), 2 bad options or data, 1 a device or
+socket could not be opened.
 """
 
 from __future__ import annotations
 
 import json
+import logging
+import os
 import sys
 from pathlib import Path
 
-from motion.bodymap import find_body_map
-from motion.errors import BodyMapError, MotionFormatError
-from motion.io import FORMATS, load_motion
-from motion.morphology import measure
-
-from .datadir import DataDirError, resolve_data_dir
+DEMO_SCRIPT = Path(__file__).with_name("scripts") / "demo.txt"
+DEMO_DURATION_S = 20.0
 
 
 def register(sub) -> None:
     """Add ``run`` to the subcommand parser ``sub``."""
-    parser = sub.add_parser("run", help="run the rig (--sim: laptop mode with the simulated tracker)")
-    parser.add_argument("--sim", action="store_true", help="laptop mode: simulated tracker, windowed")
-    parser.add_argument("--json", action="store_true", help="print the motion survey as JSON")
-    parser.add_argument("--no-fetch", action="store_true",
-                        help="do not download the default datasets when no data directory exists yet")
-    parser.set_defaults(func=run)
+    p = sub.add_parser("run", help="run the rig (--sim: laptop mode with the simulated tracker)")
+    p.add_argument("--rig", metavar="FILE", help="rig file or shipped rig name (default: laptop with --sim, else wall)")
+    p.add_argument("--sim", action="store_true", help="laptop mode: the simulated tracker over UDP loopback")
+    p.add_argument("--motion", default="sway", metavar="sway|dodge|walk|FILE",
+                   help="--sim: the simulated user's head motion (default: sway)")
+    p.add_argument("--hide", action="append", default=[], metavar="START:END[:IDS]",
+                   help="--sim: hide the glasses' markers (all, or IDS) from START to END s; repeatable")
+    p.add_argument("--headless", action="store_true", help="no window: render offscreen, frames paced by a clock")
+    p.add_argument("--no-render", action="store_true", help="do not render at all (headless)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument("--commands", metavar="FILE", help="command script: lines 'TIME COMMAND'")
+    p.add_argument("--character", metavar="NAME", help="starting character (default: the rig's, else the first)")
+    p.add_argument("--stereo", metavar="MODE", help="presenter (default: the rig's display.stereo)")
+    p.add_argument("--view", choices=("wall", "operator"), help="what the window shows (default: operator "
+                   "with --sim, else wall)")
+    p.add_argument("--mode", choices=("follow", "fixed"), default="follow",
+                   help="strike target: follow the head until the hit, or fixed where it was at the command")
+    p.add_argument("--log", metavar="FILE", help="session log (default: <rig log directory>/session-TIME.jsonl)")
+    p.add_argument("--report", metavar="DIR", help="write the report here (default: beside the log)")
+    p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
+    p.add_argument("--port", type=int, metavar="PORT", help="tracker UDP port (default: the rig's; --sim: a free one)")
+    p.add_argument("--seed", type=int, default=0, help="--sim: seed of the simulated noise and sway")
+    p.add_argument("--no-devices", action="store_true", help="do not open the rig's optional devices")
+    p.add_argument("--no-fetch", action="store_true",
+                   help="do not download the default datasets when no data directory exists yet")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=run)
 
 
-def motion_files(data_dir: Path) -> list[Path]:
-    """Every take under ``data_dir`` (.bvh and .amc; ASF skeletons are read with their AMC)."""
-    return sorted(p for p in data_dir.rglob("*")
-                  if p.is_file() and p.suffix.lower() in FORMATS and p.suffix.lower() != ".asf")
+def has_display(env=os.environ) -> bool:
+    """A window system to open a window on."""
+    return bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"))
 
 
-def survey(data_dir: Path) -> dict:
-    """Load every take; returns ``{"takes": [...], "errors": [...]}`` with per-take facts in metres."""
-    takes, errors = [], []
-    for path in motion_files(data_dir):
-        rel = str(path.relative_to(data_dir))
-        try:
-            motion = load_motion(path)
-        except MotionFormatError as err:
-            errors.append({"file": rel, "error": str(err)})
-            continue
-        entry = {"file": rel, "frames": motion.n_frames, "fps": round(motion.fps, 3),
-                 "seconds": round(motion.duration, 2), "joints": len(motion.skeleton.channel_joints)}
-        try:
-            morphology = measure(motion.skeleton, find_body_map(motion.skeleton))
-            entry["height_m"] = round(morphology.height_m, 3)
-            entry["leg_m"] = round(morphology.leg, 3)
-        except BodyMapError as err:
-            entry["body_map_error"] = str(err)
-        takes.append(entry)
-    return {"takes": takes, "errors": errors}
+def options_from_args(args, env=os.environ):
+    """:class:`runtime.session.SessionOptions` from the command line (the display decides the
+    headless demo defaults)."""
+    from .session import SessionOptions
+
+    headless = bool(args.headless or args.no_render or not has_display(env))
+    commands, duration = args.commands, args.duration
+    if args.sim and headless and commands is None:
+        commands = str(DEMO_SCRIPT)
+        duration = DEMO_DURATION_S if duration is None else duration
+    return SessionOptions(rig=args.rig or ("laptop" if args.sim else "wall"), sim=args.sim, motion=args.motion,
+                          hide=tuple(args.hide), seed=args.seed, headless=headless, render=not args.no_render,
+                          duration_s=duration, commands=commands, character=args.character, stereo=args.stereo,
+                          view=args.view, log_path=args.log, mode=args.mode, data_dir=getattr(args, "data", None),
+                          port=args.port, console=not args.json, devices=not args.no_devices)
 
 
-def run(args) -> int:
-    """Exit 0 after the survey; 2 without data; 3 for the wall mode, which does not exist yet."""
-    if not args.sim:
-        print("error: the wall runtime (real tracker, stereo renderer) is not built yet; "
-              "use `vrfighter run --sim`", file=sys.stderr)
-        return 3
+def _fetch_if_missing(args) -> int | None:
+    """A fresh machine: fill the user cache from the datasets' public sources first."""
+    from .datadir import DataDirError, resolve_data_dir
     try:
         data = resolve_data_dir(getattr(args, "data", None))
     except DataDirError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    if not data.exists and not args.no_fetch:
-        # a fresh machine: fill the user cache from the datasets' public sources first
-        from .datasets import fetch, load_manifest
-
-        print(f"no motion-capture data yet; downloading the default datasets into {data.path}", file=sys.stderr)
-        report = fetch(load_manifest(), data.path, progress=not args.json)
-        print(report.summary(), file=sys.stderr)
-        data = resolve_data_dir(getattr(args, "data", None))
-    if not data.exists:
+    if data.exists:
+        return None
+    if getattr(args, "no_fetch", False) or not args.sim:
         print(f"error: {data.describe()}", file=sys.stderr)
         return 2
-    result = survey(data.path)
-    if not result["takes"]:
-        print(f"error: no motion-capture takes under {data.path} ({len(result['errors'])} unreadable); run "
-              "`vrfighter data fetch` (needs the network) or point --data / VRFIGHTER_DATA at a copy", file=sys.stderr)
-        return 2
+    from .datasets import fetch, load_manifest
+    print(f"no motion-capture data yet; downloading the default datasets into {data.path}", file=sys.stderr)
+    report = fetch(load_manifest(), data.path, progress=not args.json)
+    print(report.summary(), file=sys.stderr)
+    return None if resolve_data_dir(getattr(args, "data", None)).exists else 2
+
+
+def run(args) -> int:
+    from .commands import ScriptError
+    from .session import Session, SessionError
+
+    logging.basicConfig(level=logging.WARNING, format="%(message)s")
+    code = _fetch_if_missing(args)
+    if code is not None:
+        return code
+    options = options_from_args(args)
+    if not args.json:
+        what = "simulated tracker" if options.sim else "tracker"
+        pace = "headless" if options.headless else "window"
+        script = f", script {options.commands}" if options.commands else ""
+        length = f", {options.duration_s:g} s" if options.duration_s else ", until q / Ctrl-C"
+        print(f"vrfighter run: rig {options.rig}, {what}, {pace}{script}{length}", file=sys.stderr, flush=True)
+    session = Session(options, out=sys.stdout)
+    try:
+        result = session.run()
+    except (SessionError, ScriptError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1 if "cannot listen" in str(err) else 2
+    except KeyboardInterrupt:
+        print("interrupted before the session started", file=sys.stderr)
+        return 130
+    summary = result.summary()
+    if not args.no_report:
+        from .report import write_report
+        out_dir = Path(args.report) if args.report else result.log_path.with_suffix("")
+        try:
+            report = write_report(result.log_path, out_dir)
+            summary["report"] = str(out_dir)
+            summary["report_summary"] = str(out_dir / "summary.json")
+            summary["report_figures"] = {k: report.summary.get(k) for k in
+                                         ("strikes", "hits", "misses", "hit_error_m") if k in report.summary}
+        except Exception as err:   # noqa: BLE001 - the log is the data; a failed picture is reported
+            summary["report_error"] = str(err)
     if args.json:
-        json.dump({"data": str(data.path), **result}, sys.stdout, indent=2)
+        json.dump(summary, sys.stdout, indent=2)
         sys.stdout.write("\n")
-        return 0
-    print(data.describe())
-    print("The interactive fighter is not built yet (later issues); this is the motion it will use:")
-    print(f"{'take':<62} {'frames':>7} {'fps':>6} {'s':>6} {'height m':>9} {'leg m':>6}")
-    for t in result["takes"]:
-        print(f"{t['file']:<62} {t['frames']:>7} {t['fps']:>6.0f} {t['seconds']:>6.1f} "
-              f"{t.get('height_m', float('nan')):>9.2f} {t.get('leg_m', float('nan')):>6.3f}")
-    for e in result["errors"]:
-        print(f"skipped: {e['error']}")
-    total = sum(t["frames"] for t in result["takes"])
-    print(f"{len(result['takes'])} takes, {total} frames loaded; {len(result['errors'])} skipped")
+    else:
+        print(format_summary(summary))
     return 0
+
+
+def format_summary(s: dict) -> str:
+    """The end-of-session lines a supervisor reads."""
+    lines = [f"session: {s['frames']} frames in {s['duration_s']:.1f} s (stopped: {s['stop']}); "
+             f"render {s['render']}",
+             f"strikes {s['strikes']}: {s['hits']} hits, {s['misses']} misses",
+             f"frame time median {s['frame_ms_median']} ms, p99 {s['frame_ms_p99']} ms, max {s['frame_ms_max']} ms; "
+             f"tracker-to-frame {s['tracker_to_frame_ms_median']} ms median",
+             f"log: {s['log']}"]
+    if s.get("report"):
+        lines.append(f"report: {s['report']} (summary {s['report_summary']})")
+    if s.get("report_error"):
+        lines.append(f"report failed: {s['report_error']}")
+    for e in s.get("errors") or []:
+        lines.append(f"note: {e}")
+    return "\n".join(lines)

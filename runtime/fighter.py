@@ -348,6 +348,11 @@ class Fighter:
     def striking(self) -> bool:
         return self.state in (FighterState.STRIKE, FighterState.RECOVER)
 
+    def place(self, root: RootPose) -> None:
+        """The body moved the root (a strike clip that stepped in): take ``root`` as the fighter's
+        root pose (put on the floor). Standing, stepping and turning go on from there."""
+        self.root = RootPose((float(root.position[0]), 0.0, float(root.position[2])), float(root.yaw))
+
     # -- the frame -------------------------------------------------------------------------
     def update(self, t: float, head=None, commands: Iterable[BusCommand] = (), strike_done: bool = False
                ) -> FighterOutput:

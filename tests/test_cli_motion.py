@@ -115,8 +115,8 @@ def test_export_csv_in_metres_and_native(mocap_dir, tmp_path):
     np.testing.assert_allclose(values[:, 2:].reshape(291, -1, 3), expected_m / motion.skeleton.scale_to_m, atol=1e-5)
 
 
-def test_run_sim_surveys_every_take(mocap_dir):
-    out = json.loads(vrfighter("--data", mocap_dir, "run", "--sim", "--json").stdout)
+def test_data_survey_lists_every_take(mocap_dir):
+    out = json.loads(vrfighter("--data", mocap_dir, "data", "survey", "--json").stdout)
     files = {t["file"] for t in out["takes"]}
     assert len(files) == len(list(mocap_dir.rglob("*.bvh"))) + len(list(mocap_dir.rglob("*.amc")))
     assert out["errors"] == []

@@ -1,0 +1,240 @@
+"""`vrfighter run` end to end: simulated tracker over real UDP loopback, headless, scripted.
+
+The main session (20 s, module fixture) runs the script below: eight strikes of the four kinds,
+two character switches (the second mid-strike), and the glasses hidden for one second
+(simulator occlusion) between strikes. The user sways in front of the laptop rig's screen.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+
+SCRIPT = """\
+# eight strikes of the four kinds, two switches (the second mid-strike), tracking dropped 7-8 s
+2.0  right_punch
+3.8  left_punch
+5.6  right_kick
+9.4  left_kick
+11.0 character tall
+11.8 right_punch
+12.0 character woman
+13.8 left_kick
+15.6 left_punch
+17.4 right_kick
+"""
+KINDS = ["right_punch", "left_punch", "right_kick", "left_kick", "right_punch", "left_kick", "left_punch",
+         "right_kick"]
+LIMB = {"right_punch": "right_hand", "left_punch": "left_hand", "right_kick": "right_foot", "left_kick": "left_foot"}
+
+
+def run_session(tmp_path, mocap_dir, name, **kw):
+    from runtime.session import Session, SessionOptions
+    options = SessionOptions(rig="laptop", sim=True, headless=True, data_dir=str(mocap_dir),
+                             log_path=str(tmp_path / f"{name}.jsonl"), console=False, devices=False, **kw)
+    return Session(options).run()
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory, mocap_dir):
+    from runtime.report import write_report
+    from runtime.sessionlog import read_log
+    tmp = tmp_path_factory.mktemp("session")
+    result = run_session(tmp, mocap_dir, "main", script_text=SCRIPT, duration_s=20.0, character="man",
+                         hide=("7.0:8.0",))
+    contents = read_log(result.log_path, strict=True)
+    report = write_report(result.log_path, tmp / "report")
+    return result, contents, report
+
+
+def test_every_strike_is_a_hit_with_the_commanded_limb(session):
+    result, log, _ = session
+    starts = log.events("strike_start")
+    assert [e["kind"] for e in starts] == KINDS
+    assert [e["limb"] for e in starts] == [LIMB[k] for k in KINDS]
+    selections = [e for e in log.events("selection") if e.get("applied")]
+    assert [e["kind"] for e in selections] == KINDS          # the clip is of the commanded kind
+    hits, misses = log.events("hit"), log.events("miss")
+    assert misses == [] and len(hits) == 8
+    assert [h["limb"] for h in hits] == [LIMB[k] for k in KINDS]
+    for h in hits:
+        assert h["error_m"] <= 0.03, h
+        assert h["head_distance_m"] <= 0.12, h
+    assert result.hits == 8 and result.strikes == 8
+
+
+def test_character_switches_show_at_once_even_mid_strike(session):
+    _, log, _ = session
+    switches = log.events("character")
+    assert [(e["previous"], e["character"], e["mid_strike"]) for e in switches] == [
+        ("man", "tall", False), ("tall", "woman", True)]
+    t_switch = switches[1]["t"]
+    after = [f for f in log.frames if f["t"] >= t_switch]
+    assert after[0]["character"] == "woman"          # the very frame of the command
+    hit = [h for h in log.events("hit") if h["strike"] == 5][0]
+    assert hit["character"] == "woman" and hit["error_m"] <= 0.03
+
+
+def test_tracking_drop_is_lost_then_reacquired(session):
+    _, log, _ = session
+    lost = log.events("tracking_lost")
+    back = [e for e in log.events("tracking_reacquired") if not e["first"]]
+    assert len(lost) == 1 and len(back) == 1
+    assert 7.0 < lost[0]["t"] < 7.6            # the head coasts 0.25 s before it is lost
+    assert 8.0 <= back[0]["t"] < 8.3 and back[0]["lost_s"] == pytest.approx(back[0]["t"] - lost[0]["t"], abs=1e-6)
+    held = [f for f in log.frames if lost[0]["t"] < f["t"] < back[0]["t"]]
+    assert held and all(f["state"] == "hold" and f["head_status"] == "lost" for f in held)
+
+
+def test_frame_timing_and_command_latency(session):
+    result, log, _ = session
+    frames = log.frames
+    assert len(frames) > 0.9 * 20 * 60
+    late = [f for f in frames if f["t"] > 1.0 and f.get("frame_ms") is not None and f["frame_ms"] > 50.0]
+    assert late == []
+    applied = [e for e in log.events("selection") if e.get("applied")]
+    assert len(applied) == 8 and max(e["frames_after_command"] for e in applied) <= 1
+    assert max(result.command_latency_frames) <= 1
+    # every row has t; times increase
+    ts = [r["t"] for r in log.rows]
+    assert all(b >= a for a, b in zip(ts, ts[1:]))
+
+
+def test_log_header_and_report(session):
+    result, log, report = session
+    h = log.header
+    assert h["rig_file"].endswith("laptop.toml") and len(h["rig_sha256"]) == 64
+    assert len(h["database_sha256"]) == 64 and h["character_library"].endswith("characters.toml")
+    summary = json.loads((report.out_dir / "summary.json").read_text())
+    assert summary["strikes"] == 8 and summary["hits"] == 8 and summary["misses"] == 0
+    assert summary["hit_error_m"]["max"] <= 0.03
+    assert summary["frame_time_ms"]["max"] < 100
+    pngs = sorted(p.name for p in report.out_dir.glob("*.png"))
+    assert len(pngs) >= 4 and all((report.out_dir / p).stat().st_size > 5000 for p in pngs)
+
+
+def test_a_dodge_in_fixed_mode_is_a_miss(tmp_path, mocap_dir):
+    from runtime.sessionlog import read_log
+    from sim.head_motion import Dodge, ScriptedDodge, StandingSway
+    rest = (0.0, 1.10, 0.6)      # the laptop rig's head rest position
+    motion = ScriptedDodge((Dodge("left", 4.03, distance_m=0.4, rise_s=0.2, hold_s=2.0),), cycle_s=None,
+                           base=StandingSway(centre=rest))
+    script = "3.0 toggle_follow\n4.0 right_punch\n"
+    result = run_session(tmp_path, mocap_dir, "dodge", script_text=script, duration_s=6.0, character="man",
+                         motion=motion, render=False)
+    log = read_log(result.log_path)
+    assert log.events("hit") == []
+    (miss,) = log.events("miss")
+    assert miss["limb"] == "right_hand" and miss["reason"] == "dodged"
+    assert miss["error_m"] <= 0.03                # it struck where the head was at the command
+    assert miss["head_distance_m"] > 0.3          # and the head was 0.4 m away by then
+    start = log.events("strike_start")[0]
+    assert start["follow"] is False
+
+
+def _wait_for_rows(path, t_min, timeout=90.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists():
+            lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+            for line in reversed(lines[:-1]):
+                try:
+                    row = json.loads(line)
+                except ValueError:
+                    continue
+                if row.get("t", 0) >= t_min:
+                    return
+                break
+        time.sleep(0.1)
+    raise AssertionError(f"no log row past {t_min} s in {timeout} s")
+
+
+def _spawn(tmp_path, mocap_dir, log, *extra):
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env.pop("DISPLAY", None)
+    return subprocess.Popen([sys.executable, "-m", "runtime.cli", "--data", str(mocap_dir), "run", "--sim",
+                             "--headless", "--no-render", "--log", str(log), "--no-report", "--json", *extra],
+                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_kill_9_leaves_the_log_readable_up_to_the_last_second(tmp_path, mocap_dir):
+    from runtime.sessionlog import read_log
+    log = tmp_path / "killed.jsonl"
+    proc = _spawn(tmp_path, mocap_dir, log, "--commands", str(REPO / "runtime/scripts/demo.txt"))
+    try:
+        _wait_for_rows(log, 3.0)
+        killed_at = time.monotonic()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGKILL
+    contents = read_log(log)
+    assert contents.header["format"] == "vrfighter-session"
+    last = contents.rows[-1]["t"]
+    assert last >= 3.0 - 1e-6
+    frames = contents.frames
+    assert frames and frames[-1]["t"] >= last - 1.0       # frame rows right up to the end
+    assert any(e["command"] == "right_punch" for e in contents.events("command"))
+    del killed_at
+
+
+def test_sigterm_and_quit_shut_down_cleanly(tmp_path, mocap_dir):
+    from runtime.sessionlog import read_log
+    log = tmp_path / "term.jsonl"
+    proc = _spawn(tmp_path, mocap_dir, log)
+    try:
+        _wait_for_rows(log, 1.5)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert json.loads(out)["stop"] == "SIGTERM"
+    lines = log.read_text().splitlines()
+    json.loads(lines[-1])                         # the last line is whole: the log was closed cleanly
+    assert read_log(log, strict=True).frames
+
+    quit_log = tmp_path / "quit.jsonl"
+    result = run_session(tmp_path, mocap_dir, "quit", script_text="1.0 quit\n", render=False)
+    assert result.stop_reason == "quit" and 1.0 <= result.duration_s < 3.0
+    assert read_log(result.log_path, strict=True).events("command")[-1]["command"] == "quit"
+    del quit_log
+
+
+def test_bad_script_and_rig_are_clear_errors(tmp_path, mocap_dir):
+    from runtime.commands import ScriptError
+    from runtime.session import SessionError
+    with pytest.raises(ScriptError, match="<script>:2"):
+        run_session(tmp_path, mocap_dir, "bad", script_text="1.0 right_punch\n2.0 uppercut\n")
+    with pytest.raises(SessionError, match="rig"):
+        _bad_rig(tmp_path, mocap_dir)
+
+
+def _bad_rig(tmp_path, mocap_dir):
+    from runtime.session import Session, SessionOptions
+    return Session(SessionOptions(rig=str(tmp_path / "missing.toml"), sim=True, headless=True,
+                                  data_dir=str(mocap_dir), console=False, devices=False)).run()
+
+
+def test_follow_animator_places_the_body_in_the_room():
+    """The stage placement: the fighter's root is base ∘ A, and base_for inverts compose."""
+    from runtime.animator import base_for, compose
+    from runtime.fighter import RootPose
+    root = RootPose((0.3, 0.0, -1.2), 0.7)
+    for origin, facing in [((0.0, 0.0), (0.0, 1.0)), ((0.2, -0.4), (np.sin(-1.1), np.cos(-1.1)))]:
+        base = base_for(root, origin, facing)
+        back = compose(base, origin, facing)
+        assert back.position == pytest.approx(root.position, abs=1e-12)
+        assert back.yaw == pytest.approx(root.yaw, abs=1e-12)
