@@ -6,12 +6,12 @@ import json
 import sys
 
 from bench import (bench_adaptation, bench_db, bench_devices, bench_dtrack, bench_io, bench_mirep, bench_render,
-                   bench_retrieval, bench_rig)
+                   bench_retrieval, bench_rig, bench_runtime)
 
 from .datadir import DataDirError, resolve_data_dir
 
 SUITES = (bench_io, bench_mirep, bench_db, bench_retrieval, bench_adaptation, bench_dtrack, bench_rig, bench_render,
-          bench_devices)
+          bench_devices, bench_runtime)
 
 
 def register(sub) -> None:
