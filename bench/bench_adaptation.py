@@ -65,3 +65,18 @@ def run(data_dir: Path, quick: bool = False) -> list[Figure]:
     figures.append(Figure("adapt_fighters_8ms", 0.008 / medians["one_limb"], "fighters",
                           "one-limb strikes adapted within one 8 ms frame (median frame time)"))
     return figures
+
+
+def main() -> None:
+    """``python -m bench.bench_adaptation [--quick]``: print this suite's figures alone."""
+    import sys
+
+    from runtime.datadir import resolve_data_dir
+
+    data = resolve_data_dir(None)
+    for f in run(data.path, quick="--quick" in sys.argv[1:]):
+        print(f"{f.name:<26} {f.value:>10.1f} {f.unit:<9} {f.detail}")
+
+
+if __name__ == "__main__":
+    main()

@@ -55,11 +55,15 @@ BLEND_IN_S = 0.15
 BLEND_OUT_S = 0.25
 RECOVERY_S = 0.35
 MIN_APPROACH_S = 0.08
+APPROACH_MARGIN_S = 0.05     # the cross-fade ends at least this long before the hit
+CORRECTION_SPEED = 2.5       # m/s: mean speed of the constraint offset d(t) at most
 MORPH_S = 0.4
 FOOT_RELEASE_S = 0.1
+SWIVEL_TRUST_SINE = 0.35   # a source limb bent less than this (sine at its root) has a noisy swivel
 FOOT_LOW_M = 0.06          # a contact pins only a foot whose lowest point is this near the floor
 BALANCE_RADIUS_M = 0.12
 BALANCE_SPEED = 0.4        # m/s at most for the balance shift of the pelvis
+RISE_MAX = 0.3             # the kick's rise/shift of the body moves the support hip this much of its leg at most
 GROUP_LIMITS_DEG = {"clavicle": 25.0, "spine": 30.0, "pelvis": 25.0, "pelvis_kick": 40.0}
 
 # offsets in a row with CHAIN_VERTICES spine and neck vertices
@@ -98,7 +102,44 @@ def rows_of(mi: MIClip) -> list[list[float]]:
     fields = {k: getattr(mi, k) for k in ("root", "pelvis", "chest", "clavicle", "limb_n", "swivel",
                                           "hand", "foot", "toe", "head_top")}
     clip = MIClip(spine=resample_chain(mi.spine), neck=resample_chain(mi.neck), fps=mi.fps, **fields)
-    return pack(clip).tolist()
+    rows = pack(clip).tolist()
+    for row in rows:
+        _fill_missing(row)
+    return rows
+
+
+_ARM_UPPER = 0.56
+"""Upper-arm fraction of the arm used to guess the forearm direction of a clip without hands."""
+
+
+def _fill_missing(row: list) -> None:
+    """Give the unit fields a source does not have (zero: no hand, toe tip or head top markers)
+    the direction of the segment they continue (forearm, foot, last neck segment), so rows of
+    every dataset blend continuously (a zero blended with a unit vector would snap to it)."""
+    for s in (0, 1):
+        h = ROW_HAND + 3 * s
+        if row[h] * row[h] + row[h + 1] * row[h + 1] + row[h + 2] * row[h + 2] < 0.25:
+            i = ROW_LIMB + 3 * s
+            n = row[i:i + 3]
+            m = middle_direction(s, n, row[ROW_SWIVEL + s])
+            u = _unit(n)
+            if u is not None and m is not None:
+                length = min(ik.norm(n), 1.0)
+                a, b = _ARM_UPPER, 1.0 - _ARM_UPPER
+                c = max(-1.0, min(1.0, (a * a + length * length - b * b) / (2 * a * length))) if length > 1e-9 else 1.0
+                sn = math.sqrt(1.0 - c * c)
+                mid = (a * c * u[0] + a * sn * m[0], a * c * u[1] + a * sn * m[1], a * c * u[2] + a * sn * m[2])
+                d = _unit((u[0] * length - mid[0], u[1] * length - mid[1], u[2] * length - mid[2]))
+                if d is not None:
+                    row[h:h + 3] = d
+        t, f = ROW_TOE + 3 * s, ROW_FOOT + 3 * s
+        if row[t] * row[t] + row[t + 1] * row[t + 1] + row[t + 2] * row[t + 2] < 0.25:
+            row[t:t + 3] = row[f:f + 3]
+    h = ROW_HEAD_TOP
+    if row[h] * row[h] + row[h + 1] * row[h + 1] + row[h + 2] * row[h + 2] < 0.25:
+        k = 21 + 3 * CHAIN_VERTICES + 3 * (CHAIN_VERTICES - 2)
+        d = _unit((row[k + 3] - row[k], row[k + 4] - row[k + 1], row[k + 5] - row[k + 2]))
+        row[h:h + 3] = d if d is not None else (0.0, 1.0, 0.0)
 
 
 def unpack(rows, fps: float = 120.0) -> MIClip:
@@ -203,16 +244,34 @@ def swivel_towards(k: int, n, m, default: float) -> float:
 
 
 def _blend_swivels(out, a, b, w):
+    """Swivels of a blended row: both rows' elbow or knee directions are expressed as angles in
+    the swivel basis of the blended axis and interpolated on the short arc (a linear blend of
+    the directions could pass near the axis, where the swivel is undefined, and flip)."""
     for k in range(4):
         i, s = ROW_LIMB + 3 * k, ROW_SWIVEL + k
+        fallback = a[s] + w * ((b[s] - a[s] + math.pi) % (2 * math.pi) - math.pi)
+        u = _unit(out[i:i + 3])
         ma = middle_direction(k, a[i:i + 3], a[s])
         mb = middle_direction(k, b[i:i + 3], b[s])
-        if ma is None or mb is None:
-            d = (b[s] - a[s] + math.pi) % (2 * math.pi) - math.pi
-            out[s] = a[s] + w * d
+        if u is None or ma is None or mb is None:
+            out[s] = fallback
             continue
-        m = (ma[0] + w * (mb[0] - ma[0]), ma[1] + w * (mb[1] - ma[1]), ma[2] + w * (mb[2] - ma[2]))
-        out[s] = swivel_towards(k, out[i:i + 3], m, a[s] + w * ((b[s] - a[s] + math.pi) % (2 * math.pi) - math.pi))
+        r, ur = _basis(u, _PRIMARY[k], _FALLBACK[k])
+        xa, ya = ik.dot(ma, r), ik.dot(ma, ur)
+        xb, yb = ik.dot(mb, r), ik.dot(mb, ur)
+        if xa * xa + ya * ya < 1e-8 or xb * xb + yb * yb < 1e-8:
+            out[s] = fallback
+            continue
+        ta = math.atan2(ya, xa)
+        out[s] = ta + w * ((math.atan2(yb, xb) - ta + math.pi) % (2 * math.pi) - math.pi)
+
+
+def _bend_sine(a: float, b: float, length: float) -> float:
+    """Sine of the angle at the root between a limb's axis and its first segment (0: straight)."""
+    if length <= 1e-9:
+        return 1.0
+    c = (a * a + length * length - b * b) / (2 * a * length)
+    return math.sqrt(1.0 - c * c) if -1.0 < c < 1.0 else 0.0
 
 
 def _smooth(u: float) -> float:
@@ -403,6 +462,11 @@ class _Strike:
     hit_done: bool = False
     p_hit: tuple | None = None
     p_hit_ls: float = -1.0
+    root_hit: tuple | None = None
+    hit_groups: tuple = ()   # the body groups the hit frame needed
+    t0: float = 0.0          # display time of the command (s)
+    approach: float = 1.0    # display time from the command to the hit (s)
+    rate: float = 1.0        # clip playback rate until the hit
 
 
 @dataclass
@@ -437,6 +501,7 @@ class Adapter:
         self._pins: dict[int, _Pin] = {}
         self._prev: _Layer | None = None
         self._offset = None
+        self._offset_mid = []
         self._fade = 1.0                 # progress of the cross-fade (1: done)
         self._fade_time = 0.0
         self._last_src = None
@@ -457,6 +522,12 @@ class Adapter:
         r = ik.mm(_yaw(*facing), _transpose(_yaw(*g)))
         return _Layer(self.guard_rows, 120.0, 0, r, (row[0], row[2]), tuple(origin),
                       [(True, True)], loop=True)
+
+    @property
+    def idle(self) -> bool:
+        """True when no strike is active, no cross-fade is in progress and no character morph is
+        in progress (the fighter holds its guard: it can be re-placed)."""
+        return self.strike_state is None and self._prev is None and self._morph is None
 
     def root_frame(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """The fighter's current root frame: floor origin under the pelvis (x, z) and facing (x, z)."""
@@ -506,8 +577,17 @@ class Adapter:
         layer = _Layer(rows, clip.fps, start_frame, r, (row_s[0], row_s[2]), (wx, wz), contacts)
         self._transition(layer, self.blend_in)
         limb = _LIMB_OF_KIND[clip.kind]
-        self.strike_state = _Strike(clip.kind, limb, self.body.points[HIT_POINT[clip.kind]], float(hit_frame),
-                                    float(start_frame), target, mode)
+        st = _Strike(clip.kind, limb, self.body.points[HIT_POINT[clip.kind]], float(hit_frame),
+                     float(start_frame), target, mode)
+        # the approach lasts long enough for the cross-fade to end before the hit (so the hit
+        # frame is the clip's own) and for the offset d to be covered at a plausible speed:
+        # a clip whose hit comes sooner plays slower until it
+        clip_time = (hit_frame - start_frame) / clip.fps
+        d = ik.norm(ik.sub(target, self._hit_point(st, layer, self.body)))
+        st.t0 = self.time
+        st.approach = max(clip_time, self.blend_in + APPROACH_MARGIN_S, MIN_APPROACH_S, d / CORRECTION_SPEED)
+        st.rate = clip_time / st.approach
+        self.strike_state = st
 
     def strike_selection(self, selection, db, *, mode: str = "fixed", root_frame=None) -> None:
         """Start the strike a :class:`motion.retrieval.Selection` chose (target: its request's,
@@ -549,13 +629,39 @@ class Adapter:
     def _transition(self, layer: _Layer, duration: float) -> None:
         if self._last_out is not None and duration > 0:
             self._prev = self.layer
-            self._offset = [o - s for o, s in zip(self._last_out, self._last_src)]
-            self._offset[ROW_SWIVEL:ROW_SWIVEL + 4] = [(d + math.pi) % (2 * math.pi) - math.pi
-                                                       for d in self._offset[ROW_SWIVEL:ROW_SWIVEL + 4]]
+            out, src = self._last_out, self._last_src
+            self._offset = [o - s for o, s in zip(out, src)]
+            # elbows and knees: the offset of their directions (a swivel offset would mean
+            # something else once the axis moved and its swivel reference switched)
+            self._offset_mid = []
+            for k in range(4):
+                i, sw = ROW_LIMB + 3 * k, ROW_SWIVEL + k
+                mo, ms = middle_direction(k, out[i:i + 3], out[sw]), middle_direction(k, src[i:i + 3], src[sw])
+                self._offset_mid.append(None if mo is None or ms is None else ik.sub(mo, ms))
             self._fade, self._fade_time = 0.0, duration
         else:
             self._prev, self._fade = None, 1.0
         self.layer = layer
+
+    def _carried(self, src: list) -> list:
+        """A row of the layer being faded out with the last correction it had riding on it."""
+        old = [a + b for a, b in zip(src, self._offset)]
+        last = self._last_out
+        body = self._body_now or self.body
+        for k, dm in enumerate(self._offset_mid):
+            i, sw = ROW_LIMB + 3 * k, ROW_SWIVEL + k
+            m = middle_direction(k, src[i:i + 3], src[sw])
+            if m is None or dm is None:
+                old[sw] = src[sw]
+                continue
+            m = ik.add(m, dm)
+            a, b = body.limb_a[k], body.limb_b[k]
+            r = _smooth(_bend_sine(a, b, (a + b) * ik.norm(src[i:i + 3])) / SWIVEL_TRUST_SINE)
+            mp = middle_direction(k, last[i:i + 3], last[sw]) if r < 1.0 and last is not None else None
+            if mp is not None:      # a straight source limb's swivel is noise (see _apply_limb)
+                m = (r * m[0] + (1.0 - r) * mp[0], r * m[1] + (1.0 - r) * mp[1], r * m[2] + (1.0 - r) * mp[2])
+            old[sw] = swivel_towards(k, old[i:i + 3], m, src[sw])
+        return old
 
     def _current_body(self) -> Body:
         if self._morph is None:
@@ -584,9 +690,12 @@ class Adapter:
         st = self.strike_state
         layer = self.layer
         hit_now = False
-        if st is not None and not st.hit_done and layer.frame + dt * layer.fps >= st.hit_frame:
-            layer.frame = st.hit_frame          # play the hit frame itself
-            hit_now = True
+        if st is not None and not st.hit_done:
+            if self.time >= st.t0 + st.approach - 1e-9 or layer.frame + dt * layer.fps * st.rate >= st.hit_frame:
+                layer.frame = st.hit_frame          # play the hit frame itself
+                hit_now = True
+            else:
+                layer.advance(dt * st.rate)
         else:
             layer.advance(dt)
         if self._prev is not None:
@@ -603,7 +712,7 @@ class Adapter:
         # 1. sample and blend
         src = layer.sample(ls)
         if self._prev is not None and self._fade < 1.0:
-            old = [a + b for a, b in zip(self._prev.sample(ls), self._offset)]
+            old = self._carried(self._prev.sample(ls))
             row = blend_rows(old, src, _smooth(self._fade))
         else:
             self._prev = None
@@ -629,6 +738,8 @@ class Adapter:
             w = self._weight(st, layer)
             if hit_now:
                 target = st.target
+            elif w > 0.0 and st.hit_done and not st.hit_groups:
+                target = self._recovery_target(st, layer, body, pos, p, drop, w)
             elif w > 0.0:
                 ph = self._hit_point(st, layer, body)
                 d = ik.sub(st.target, ph)
@@ -650,6 +761,7 @@ class Adapter:
         self._last_out = row
         if hit_now:
             st.hit_done = True
+            st.hit_groups = groups
             err = ik.norm(ik.sub(effector, st.target))
             self.hits.append(HitEvent(self.time, st.target, effector, err, reached, groups))
         state = "idle" if st is None else "strike"
@@ -674,16 +786,46 @@ class Adapter:
         f = layer.frame
         fps = layer.fps
         if not st.hit_done:
-            span = max(st.hit_frame - st.start_frame, MIN_APPROACH_S * fps)
-            return _smooth((f - (st.hit_frame - span)) / span)
+            return _smooth((self.time - st.t0) / st.approach)
         return 1.0 - _smooth((f - st.hit_frame) / (RECOVERY_S * fps))
 
     def _hit_point(self, st: _Strike, layer: _Layer, body: Body):
         if st.p_hit is None or st.p_hit_ls != body.leg_scale:
             row = layer.sample(body.leg_scale, st.hit_frame)
-            st.p_hit = body.decoder.positions_from_row(row, CHAIN_VERTICES, CHAIN_VERTICES)[st.effector]
+            pos = body.decoder.positions_from_row(row, CHAIN_VERTICES, CHAIN_VERTICES)
+            st.p_hit = pos[st.effector]
+            st.root_hit = pos[self._limb_root(body, st.limb)]
             st.p_hit_ls = body.leg_scale
         return st.p_hit
+
+    @staticmethod
+    def _limb_root(body: Body, limb: int) -> int:
+        return body.points[("left_shoulder", "right_shoulder", "left_hip", "right_hip")[limb]]
+
+    def _recovery_target(self, st: _Strike, layer: _Layer, body: Body, pos, p, drop, w):
+        """After the hit the correction eases out as a rotation and stretch of the limb about its
+        root (the hit frame's one, weighted by ``w``) rather than as a world offset, which would
+        fold a retracting leg onto its hip."""
+        ph = self._hit_point(st, layer, body)
+        rh = st.root_hit
+        u1, u2 = ik.sub(ph, rh), ik.sub(st.target, rh)
+        n1, n2 = ik.norm(u1), ik.norm(u2)
+        r = pos[self._limb_root(body, st.limb)]
+        r = (r[0], r[1] + drop, r[2])
+        v = ik.sub(p, r)
+        if n1 < 1e-9 or n2 < 1e-9:
+            return ik.add(r, v)
+        axis = ik.cross(u1, u2)
+        na = ik.norm(axis)
+        if na > 1e-12:
+            v = ik.mv(ik.axis_angle((axis[0] / na, axis[1] / na, axis[2] / na),
+                                    w * math.atan2(na, ik.dot(u1, u2))), v)
+        k = (n2 / n1) ** w
+        nv = ik.norm(v)
+        reach = ik.REACH * (body.limb_a[st.limb] + body.limb_b[st.limb])
+        if k * nv > reach:              # the stretch alone must not call for the body groups
+            k = max(1.0, reach / nv) if nv > 1e-9 else 1.0
+        return (r[0] + k * v[0], r[1] + k * v[1], r[2] + k * v[2])
 
     def _update_pins(self, body: Body, pos, layer: _Layer, dt: float, st) -> dict:
         out = {}
@@ -735,7 +877,18 @@ class Adapter:
         """Write limb ``limb``'s normalized vector ``n`` into ``row`` and move its joints in ``pos``."""
         i = ROW_LIMB + 3 * limb
         sw = ROW_SWIVEL + limb
-        row[sw] = swivel_towards(limb, n, middle_direction(limb, row[i:i + 3], row[sw]), row[sw])
+        m = middle_direction(limb, row[i:i + 3], row[sw])
+        last = self._last_out
+        if last is not None and m is not None:
+            # the elbow or knee plane of a (nearly) straight source limb is noise that a bent
+            # adapted limb would show as a flip: lean on the last output's plane instead
+            ab = body.limb_a[limb] + body.limb_b[limb]
+            r = _smooth(_bend_sine(body.limb_a[limb], body.limb_b[limb], ab * ik.norm(row[i:i + 3])) / SWIVEL_TRUST_SINE)
+            if r < 1.0:
+                mp = middle_direction(limb, last[i:i + 3], last[sw])
+                if mp is not None:
+                    m = (r * m[0] + (1.0 - r) * mp[0], r * m[1] + (1.0 - r) * mp[1], r * m[2] + (1.0 - r) * mp[2])
+        row[sw] = swivel_towards(limb, n, m, row[sw])
         row[i], row[i + 1], row[i + 2] = n
         p = body.points
         side = ("left", "right")[limb % 2]
@@ -774,8 +927,8 @@ class Adapter:
         reach = ik.REACH * (a + b)
         _, _, _ = ik.reach_with_groups(pos[root_joint], target, reach, groups, carried)
         used = tuple(g.name for g in groups if g.used > 0)
+        ankles = {k: pos[p[f"{x}_ankle"]] for k, x in ((2, "left"), (3, "right")) if k != limb}
         if used:
-            ankles = {k: pos[p[f"{x}_ankle"]] for k, x in ((2, "left"), (3, "right")) if k != limb}
             self._write_groups(body, row, groups, carried["root"], limb)
             pos = body.decoder.positions_from_row(row, CHAIN_VERTICES, CHAIN_VERTICES)
             if "pelvis" in used:     # the lean is of the body above the legs: feet stay put
@@ -783,8 +936,47 @@ class Adapter:
                     n2, _, _ = ik.limb_reach(pos[p[("left_hip", "right_hip")[k - 2]]], tuple(row[3:12]), ankle,
                                              body.limb_a[k], body.limb_b[k])
                     pos = self._apply_limb(body, row, pos, k, n2)
+        if limb >= 2:
+            pos, rose = self._rise(body, row, pos, limb, target, reach, ankles)
+            if rose:
+                used += ("rise",)
         n, reached, _ = ik.limb_reach(pos[root_joint], self._limb_frame(row, limb), target, a, b)
         return self._apply_limb(body, row, pos, limb, n), reached, used
+
+    def _rise(self, body: Body, row, pos, limb: int, target, reach: float, ankles):
+        """The last group of a kick: the body above the legs translates towards the target
+        (the support leg extends, its foot stays put) by what the kicking leg still lacks, as far
+        as the support leg reaches."""
+        p = body.points
+        hip = pos[p[("left_hip", "right_hip")[limb - 2]]]
+        v = ik.sub(target, hip)
+        dist = ik.norm(v)
+        miss = dist - reach
+        if miss <= 1e-9:
+            return pos, False
+        u = (v[0] / dist, v[1] / dist, v[2] / dist)
+        k = 5 - limb
+        sh = pos[p[("left_hip", "right_hip")[k - 2]]]
+        ankle = ankles[k]
+        ls_reach = ik.REACH * (body.limb_a[k] + body.limb_b[k])
+        # the support hip goes where the kick wants it, projected back onto the support leg's
+        # reach about its (planted) ankle; at most RISE_MAX of the support leg
+        t = min(miss, RISE_MAX * ls_reach)
+        gx, gy, gz = sh[0] + u[0] * t - ankle[0], sh[1] + u[1] * t - ankle[1], sh[2] + u[2] * t - ankle[2]
+        g = math.sqrt(gx * gx + gy * gy + gz * gz)
+        if g > ls_reach:
+            gx, gy, gz = gx * ls_reach / g, gy * ls_reach / g, gz * ls_reach / g
+        dx, dy, dz = ankle[0] + gx - sh[0], ankle[1] + gy - sh[1], ankle[2] + gz - sh[2]
+        if dx * dx + dy * dy + dz * dz < 1e-18:
+            return pos, False
+        ls = body.leg_scale
+        row[0] += dx / ls
+        row[1] += dy / ls
+        row[2] += dz / ls
+        pos = {j: (x + dx, y + dy, z + dz) for j, (x, y, z) in pos.items()}
+        n2, _, _ = ik.limb_reach(pos[p[("left_hip", "right_hip")[k - 2]]], tuple(row[3:12]), ankle,
+                                 body.limb_a[k], body.limb_b[k])
+        return self._apply_limb(body, row, pos, k, n2), True
 
     def _write_groups(self, body: Body, row, groups, root, limb) -> None:
         ls = body.leg_scale
