@@ -174,10 +174,12 @@ class Session:
     :meth:`stop` may be called from any thread (or a signal handler)."""
 
     def __init__(self, options: SessionOptions, *, clock: Callable[[], float] = time.monotonic,
-                 out=None):
+                 out=None, on_frame: Callable[["Session", int, float], None] | None = None):
         self.options = options
         self.clock = clock
         self.out = out
+        self.on_frame = on_frame      # called at the end of every frame in the frame thread (tests, tools)
+        self.window = None
         self._stop = threading.Event()
         self.stop_reason = ""
         self._threads: list = []
@@ -348,6 +350,7 @@ class Session:
             restore.append(self._install_signals())
             self._start_inputs(restore)
             renderer, window = self._start_render(errors)
+            self.window = window
             result = self._loop(slog, renderer, window, errors)
         finally:
             for undo in reversed(restore):
@@ -588,6 +591,8 @@ class Session:
                 stage["log_ms"] = (g - f) * 1e3
                 for key, v in stage.items():
                     timings[key].append(v)
+                if self.on_frame is not None:
+                    self.on_frame(self, k, t)
                 if is_tty and t >= console_due:
                     console_due = t + 0.25
                     self._console(board, t, head_state, out, frame_ms, receiver)

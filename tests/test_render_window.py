@@ -303,3 +303,34 @@ def test_no_display_gives_a_clear_error(monkeypatch):
     monkeypatch.setattr(window_module, "_initialised", False)
     with pytest.raises(window_module.WindowError, match="DISPLAY"):
         window_module.init_glfw()
+
+
+def test_a_windowed_session_takes_window_keys_and_ends_on_close(xvfb, mocap_dir, tmp_path):
+    """`vrfighter run --sim` with a display: the operator view in a window, the rig's keys in
+    the window (D = right_punch in the laptop rig), and the close button ends the session."""
+    from runtime.session import Session, SessionOptions
+    from runtime.sessionlog import read_log
+    sent = {}
+
+    def on_frame(session, k, t):
+        x = sent.get("x") or X11(session.window)
+        sent["x"] = x
+        if t > 1.5 and "key" not in sent:
+            x.key(b"d", press=True)
+            x.key(b"d", press=False)
+            sent["key"] = t
+        if t > 4.0 and "close" not in sent:
+            x.close_request()
+            sent["close"] = t
+        if t > 8.0:
+            session.stop("test timeout")
+
+    options = SessionOptions(rig="laptop", sim=True, headless=False, data_dir=str(mocap_dir), character="man",
+                             log_path=str(tmp_path / "window.jsonl"), console=False, devices=False)
+    result = Session(options, on_frame=on_frame).run()
+    assert result.render.startswith("window") and "operator" in result.render
+    assert result.stop_reason == "window closed"
+    log = read_log(result.log_path, strict=True)
+    (start,) = log.events("strike_start")
+    assert start["limb"] == "right_hand" and start["source"] == "window"
+    assert len(log.events("hit")) == 1 and log.events("hit")[0]["error_m"] <= 0.03
