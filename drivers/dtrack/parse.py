@@ -23,6 +23,8 @@ listed; the last one then says how many were left out.
 from __future__ import annotations
 
 import re
+from itertools import repeat
+from operator import itemgetter
 
 from .frame import (Body, CameraStatus, Finger, Flystick, FlystickV1, Frame, Hand, Human,
                     InertialBody, Joint, Marker, ParseError, Reference, SystemStatus, Tool, ToolV1,
@@ -495,6 +497,11 @@ def _bulk(rest: bytes, nhead: int, skel: bytes, stride: int, int_offsets: tuple)
             return None
     else:
         return None
+    # the skeleton hides text outside the blocks (``[1 ]7[...``): the body must start with '[',
+    # end with ']', and every boundary between blocks must be exactly ``][`` or ``] [``
+    if body[0] != 91 or body[-1] != 93 or \
+            body.count(b"][") + body.count(b"] [") != n * skel.count(b"[") - 1:
+        return None
     toks = body.translate(_BRACKETS_TO_BLANKS).split()
     if len(toks) != stride * n:
         return None
@@ -624,6 +631,345 @@ _FAST = {
 }
 
 
+# ---- the whole-datagram fast path: a canonical datagram of common line types, read at once --
+#
+# A datagram qualifies when every line is one of the fixed-layout types in :data:`_WHOLE`, no
+# identifier repeats, and it is canonical: single spaces, no blank lines, blocks written ``][``
+# or ``] [`` holding exactly the values the type needs, each count written plainly, and at most
+# DTrack1's one blank before a line end. Anything else (including every bad datagram) returns
+# None and is read line by line (the per-line fast path above, else the careful parser); the
+# results are the same (a test compares all three ways).
+#
+# How: the skeleton (the datagram with its ASCII token characters deleted: blanks, brackets,
+# CR, LF and any odd byte remain) is the cache key of a layout. Cutting the datagram at every
+# blank, bracket, CR and LF (one translate, one split) gives one piece per gap of the skeleton,
+# and a canonical skeleton says which gaps hold a value and which are empty. Exactly those
+# must be empty (one count of empty pieces; a value where a gap must be empty, e.g.
+# ``[1 ]7[``, leaves a value gap empty, which no reader accepts). The layout then gives the
+# index of every value; one ``map(float, ...)`` converts the whole datagram.
+
+_TO_CUT = bytes.maketrans(b" []\r\n", b"]]]]]")
+#: The ASCII token characters. '_' (rejected by the protocol) is not one: it stays in the
+#: skeleton, as do NUL, control bytes and non-ASCII bytes, so no layout is found for them.
+_WHOLE_DELETE = bytes(b for b in range(0x21, 0x7F) if b not in b"[]_")
+_SMALL_INTS = {str(i).encode(): i for i in range(4096)}
+_FRAME_FIELDS = Frame._fields
+_FRAME_TEMPLATE = [None] * len(_FRAME_FIELDS)
+_FRAME_TEMPLATE[_FRAME_FIELDS.index("unknown")] = ()
+_FRAME_TEMPLATE[_FRAME_FIELDS.index("errors")] = ()
+_MAX_LAYOUTS = 256
+_MAX_CACHED_SKELETON = 4096
+_MAX_PROGRAMS = 16
+_layouts: dict = {}
+_TRAILING_BLANK = object()  # the "layout" of a skeleton with DTrack1's "] " line ends
+
+
+def _b_6d(fl, iv, fo, io, n):  # per record: [id] ints; qu, 3 pos, 3 euler, 9 rot floats
+    if n == 1:
+        return (_tuple_new(Body, (iv[io], fl[fo], fl[fo + 1:fo + 4], fl[fo + 4:fo + 7], fl[fo + 7:fo + 16])),)
+    return tuple([_tuple_new(Body, (ident, fl[j], fl[j + 1:j + 4], fl[j + 4:j + 7], fl[j + 7:j + 16]))
+                  for ident, j in zip(iv[io:io + n], range(fo, fo + 16 * n, 16))])
+
+
+def _b_3d(fl, iv, fo, io, n):  # [id]; qu, 3 pos
+    out = []
+    j = fo
+    for ident in iv[io:io + n]:
+        out.append(_tuple_new(Marker, (ident, fl[j], fl[j + 1:j + 4])))
+        j += 4
+    return tuple(out)
+
+
+def _b_6di(fl, iv, fo, io, n):  # [id, state]; drift, 3 pos, 9 rot
+    return tuple([_tuple_new(InertialBody, (iv[i], iv[i + 1], fl[j], fl[j + 1:j + 4], fl[j + 4:j + 13]))
+                  for i, j in zip(range(io, io + 2 * n, 2), range(fo, fo + 13 * n, 13))])
+
+
+def _b_6df(fl, iv, fo, io, n):  # [id, bits]; qu, 3 pos, 3 euler, 9 rot
+    return tuple([_tuple_new(FlystickV1, (iv[i], fl[j], iv[i + 1], fl[j + 1:j + 4], fl[j + 4:j + 7],
+                                          fl[j + 7:j + 16]))
+                  for i, j in zip(range(io, io + 2 * n, 2), range(fo, fo + 16 * n, 16))])
+
+
+def _b_6dmt(fl, iv, fo, io, n):  # [id, bits]; qu, 3 pos, 9 rot
+    return tuple([_tuple_new(ToolV1, (iv[i], fl[j], iv[i + 1], fl[j + 1:j + 4], fl[j + 4:j + 13]))
+                  for i, j in zip(range(io, io + 2 * n, 2), range(fo, fo + 13 * n, 13))])
+
+
+def _b_6dmtr(fl, iv, fo, io, n):  # [id]; qu, 3 pos, 9 rot
+    return tuple([_tuple_new(Reference, (ident, fl[j], fl[j + 1:j + 4], fl[j + 4:j + 13]))
+                  for ident, j in zip(iv[io:io + n], range(fo, fo + 13 * n, 13))])
+
+
+#: ident -> (header values: "i" integer, "f" float, "n" the record count; the blocks of one
+#: record; the integer columns of a record (the rest are floats); the Frame field of each
+#: header integer/float in order; the Frame field and builder of the records)
+_WHOLE = {
+    b"fr": ("i", (), (), ("fr",), None),
+    b"ts": ("f", (), (), ("ts",), None),
+    b"ts2": ("iii", (), (), (), None),  # built as Ts2, see _program
+    b"6dcal": ("i", (), (), ("bodies_calibrated",), None),
+    b"glcal": ("i", (), (), ("hands_calibrated",), None),
+    b"6d": ("n", (2, 6, 9), (0,), (), ("bodies", _b_6d)),
+    b"3d": ("n", (2, 3), (0,), (), ("markers", _b_3d)),
+    b"6di": ("n", (3, 3, 9), (0, 1), (), ("inertial_bodies", _b_6di)),
+    b"6df": ("n", (3, 6, 9), (0, 2), (), ("flysticks_v1", _b_6df)),
+    b"6dmt": ("n", (3, 3, 9), (0, 2), (), ("tools_v1", _b_6dmt)),
+    b"6dmtr": ("in", (2, 3, 9), (0,), ("references_defined",), ("references", _b_6dmtr)),
+}
+
+
+def _getter(positions: list):
+    """A callable: list -> tuple of the items at ``positions``."""
+    if len(positions) >= 2:
+        return itemgetter(*positions)
+    if positions:
+        i = positions[0]
+        return lambda items: (items[i],)
+    return lambda items: ()
+
+
+class _Layout:
+    """What a canonical skeleton fixes: per line (index of its first value, number of header
+    values, block sizes), values counted from 0 over the datagram; ``pos[k]``: the piece
+    holding value k; ``empty``: the pieces that must be empty."""
+
+    __slots__ = ("lines", "pos", "empty", "idents", "programs")
+
+    def __init__(self, lines, pos, empty):
+        self.lines, self.pos, self.empty = lines, pos, empty
+        self.idents = _getter([pos[line[0]] for line in lines])
+        self.programs: dict = {}
+
+
+def _layout(sk: bytes):
+    """The :class:`_Layout` of a canonical skeleton, :data:`_TRAILING_BLANK`, or None."""
+    if (b"] \r" in sk or b"] \n" in sk or sk[-2:] == b"] ") and b"]  " not in sk:
+        return _TRAILING_BLANK
+    lines = []
+    tok = 0
+    for ls in sk.splitlines():
+        if not ls:  # a blank line, or a line of one token
+            return None
+        i = ls.find(b"[")
+        head = ls if i < 0 else ls[:i]
+        if head.count(b" ") != len(head):  # tabs, form feeds, odd bytes ...
+            return None
+        if i < 0:
+            lines.append((tok, len(head), ()))
+            tok += 1 + len(head)
+            continue
+        if i == 0 or ls[-1] != 93:
+            return None
+        sizes = []
+        for piece in ls[i + 1:-1].replace(b"] [", b"][").split(b"]["):
+            if piece.count(b" ") != len(piece):
+                return None
+            sizes.append(len(piece) + 1)
+        lines.append((tok, len(head) - 1, tuple(sizes)))
+        tok += len(head) + sum(sizes)
+    if not lines:
+        return None
+    # which gaps of the (now known canonical) skeleton hold a value: the one after a line start,
+    # after '[' and after a blank that is not followed by '['
+    pos = []
+    prev = 10
+    for g, nxt in enumerate(sk + b"\n"):
+        if prev == 91 or (prev == 32 and nxt != 91) or (prev in (10, 13) and nxt not in (10, 13)):
+            if g == len(sk) and prev in (10, 13):
+                break
+            pos.append(g)
+        prev = nxt
+    if len(pos) != tok:
+        return None  # cannot happen for a canonical skeleton
+    taken = set(pos)
+    return _Layout(tuple(lines), pos, [g for g in range(len(sk) + 1) if g not in taken])
+
+
+def _program(layout: _Layout, idents: tuple):
+    """How to read a datagram of ``layout`` with these identifiers, or None (not supported):
+    (getter of the counts and the must-be-empty pieces, what they must be, header-integer getter, record-integer getter, float
+    getter, (floats, integers) -> Frame)."""
+    if len(set(idents)) != len(idents):
+        return None
+    pos = layout.pos
+    floats, hints, rints, counts, expected = [], [], [], [], []
+    int_fields, float_fields, ts2_fields, record_steps = [], [], [], []
+    for (tok, nhead, sizes), ident in zip(layout.lines, idents):
+        spec = _WHOLE.get(ident)
+        if spec is None:
+            return None
+        kinds, record, int_cols, head_fields, records = spec
+        if nhead != len(kinds):
+            return None
+        n = 0
+        if record:
+            n, rem = divmod(len(sizes), len(record))
+            if rem or sizes != record * n:
+                return None
+        elif sizes:
+            return None
+        if ident == b"ts2":
+            ts2_fields.append((_FRAME_FIELDS.index("ts2"), len(hints)))
+        names = iter(head_fields)
+        for k, kind in enumerate(kinds):
+            p = pos[tok + 1 + k]
+            if kind == "n":
+                counts.append(p)
+                expected.append(str(n).encode())
+            elif kind == "i":
+                if ident != b"ts2":
+                    int_fields.append((_FRAME_FIELDS.index(next(names)), len(hints)))
+                hints.append(p)
+            else:
+                float_fields.append((_FRAME_FIELDS.index(next(names)), len(floats)))
+                floats.append(p)
+        if records:
+            record_steps.append([_FRAME_FIELDS.index(records[0]), records[1], len(floats), len(rints), n])
+            stride = sum(record)
+            first = tok + 1 + nhead
+            for r in range(n):
+                for c in range(stride):
+                    (rints if c in int_cols else floats).append(pos[first + r * stride + c])
+    for step in record_steps:  # the record integers follow the header integers
+        step[3] += len(hints)
+    # one look checks the counts and the pieces that must be empty
+    fixed = counts + layout.empty
+    return (_getter(fixed), tuple(expected) + (b"",) * len(layout.empty), _getter(hints),
+            _getter(rints), _getter(floats),
+            _frame_builder(int_fields, float_fields, ts2_fields, list(map(tuple, record_steps))))
+
+
+#: builder -> (record type, its values: ("i", integer offset) | ("f", float offset) |
+#: ("s", first, end) float slice, integers per record, floats per record)
+_SHAPES = {
+    _b_6d: (Body, (("i", 0), ("f", 0), ("s", 1, 4), ("s", 4, 7), ("s", 7, 16)), 1, 16),
+    _b_3d: (Marker, (("i", 0), ("f", 0), ("s", 1, 4)), 1, 4),
+    _b_6di: (InertialBody, (("i", 0), ("i", 1), ("f", 0), ("s", 1, 4), ("s", 4, 13)), 2, 13),
+    _b_6df: (FlystickV1, (("i", 0), ("f", 0), ("i", 1), ("s", 1, 4), ("s", 4, 7), ("s", 7, 16)), 2, 16),
+    _b_6dmt: (ToolV1, (("i", 0), ("f", 0), ("i", 1), ("s", 1, 4), ("s", 4, 13)), 2, 13),
+    _b_6dmtr: (Reference, (("i", 0), ("f", 0), ("s", 1, 4), ("s", 4, 13)), 1, 13),
+}
+_MAX_GENERATED_RECORDS = 64
+
+
+def _frame_builder(int_fields, float_fields, ts2_fields, record_steps):
+    """(floats, integers) -> Frame for one program. Up to :data:`_MAX_GENERATED_RECORDS`
+    records it is generated code, one tuple display with every index a constant (no loops, no
+    calls but the records'); above that, loops over the generic builders."""
+    if sum(step[4] for step in record_steps) > _MAX_GENERATED_RECORDS:
+        def build(fl, iv):
+            vals = _FRAME_TEMPLATE.copy()
+            for index, i in int_fields:
+                vals[index] = iv[i]
+            for index, i in float_fields:
+                vals[index] = fl[i]
+            for index, i in ts2_fields:
+                vals[index] = _tuple_new(Ts2, iv[i:i + 3])
+            for index, make, fo, io, n in record_steps:
+                vals[index] = make(fl, iv, fo, io, n)
+            return _tuple_new(Frame, vals)
+        return build
+    vals = [repr(v) for v in _FRAME_TEMPLATE]
+    for index, i in int_fields:
+        vals[index] = f"iv[{i}]"
+    for index, i in float_fields:
+        vals[index] = f"fl[{i}]"
+    for index, i in ts2_fields:
+        vals[index] = f"_new(_Ts2, iv[{i}:{i + 3}])"
+    names = {"_new": _tuple_new, "_Frame": Frame, "_Ts2": Ts2}
+    for index, make, fo, io, n in record_steps:
+        cls, values, ni, nf = _SHAPES[make]
+        names["_" + cls.__name__] = cls
+        records = []
+        for r in range(n):
+            i, j = io + r * ni, fo + r * nf
+            parts = [f"iv[{i + v[1]}]" if v[0] == "i" else f"fl[{j + v[1]}]" if v[0] == "f"
+                     else f"fl[{j + v[1]}:{j + v[2]}]" for v in values]
+            records.append(f"_new(_{cls.__name__}, ({', '.join(parts)})), ")
+        vals[index] = "(" + "".join(records) + ")"
+    exec(f"def build(fl, iv):\n    return _new(_Frame, ({', '.join(vals)}))\n", names)  # noqa: S102
+    return names["build"]
+
+
+def _plain_ints(toks: tuple):
+    """The integers of ``toks`` when all are plain non-negative decimals, else None."""
+    if not toks:
+        return ()
+    digits = b"".join(toks)
+    if not digits.isdigit() or not all(toks) or (
+            len(digits) > _MAX_DIGITS and max(map(len, toks)) > _MAX_DIGITS):
+        return None
+    return tuple(map(int, toks))
+
+
+def _lookup(sk: bytes):
+    layout = _layouts.get(sk, 0)
+    if layout == 0:
+        layout = _layout(sk)
+        if len(sk) <= _MAX_CACHED_SKELETON:
+            if len(_layouts) >= _MAX_LAYOUTS:
+                _layouts.clear()
+            _layouts[sk] = layout
+    return layout
+
+
+def _whole(d: bytes):
+    """The frame of a canonical datagram (see above), or None."""
+    sk = d.translate(None, _WHOLE_DELETE)
+    layout = _layouts.get(sk, 0)
+    if layout.__class__ is not _Layout:
+        layout = _lookup(sk)
+        if layout is _TRAILING_BLANK:  # DTrack1's "] \r\n": drop that blank, then look again
+            d = d.replace(b"] \r", b"]\r").replace(b"] \n", b"]\n")
+            if d[-2:] == b"] ":
+                d = d[:-1]
+            sk = d.translate(None, _WHOLE_DELETE)
+            layout = _lookup(sk)
+        if layout.__class__ is not _Layout:
+            return None
+    pieces = d.translate(_TO_CUT).split(b"]")
+    idents = layout.idents(pieces)
+    program = layout.programs.get(idents, 0)
+    if program == 0:
+        if len(layout.programs) >= _MAX_PROGRAMS:
+            layout.programs.clear()
+        program = layout.programs[idents] = _program(layout, idents)
+    if program is None:
+        return None
+    fixed, expected, head_ints, record_ints, get_floats, build = program
+    if fixed(pieces) != expected:
+        return None
+    itoks = head_ints(pieces)  # frame counters, calibrated counts: often large
+    if itoks:
+        digits = b"".join(itoks)
+        if not digits.isdigit() or len(digits) > _MAX_DIGITS and max(map(len, itoks)) > _MAX_DIGITS:
+            return None
+        try:
+            iv = tuple(map(int, itoks))
+        except ValueError:  # an empty piece
+            return None
+    else:
+        iv = ()
+    itoks = record_ints(pieces)  # ids and the like: usually small
+    if itoks:
+        try:
+            iv += itemgetter(*itoks)(_SMALL_INTS) if len(itoks) > 1 else (_SMALL_INTS[itoks[0]],)
+        except KeyError:
+            more = _plain_ints(itoks)
+            if more is None:
+                return None
+            iv += more
+    try:
+        fl = tuple(map(float, get_floats(pieces)))
+    except ValueError:
+        return None
+    total = sum(fl)
+    if total - total != 0.0:  # a NaN or infinity (or an overflowing sum): the careful path decides
+        return None
+    return build(fl, iv)
+
+
 # ---- datagram level -----------------------------------------------------------------------
 #
 # Any non-ASCII byte or '_' in a datagram sends all its lines the careful way (the fast path
@@ -636,7 +982,9 @@ def _error_frame(reason: str) -> Frame:
 def parse(datagram: bytes) -> Frame:
     """Decode one DTrack datagram. Never raises; bad lines become ``Frame.errors``."""
     try:
-        return _parse(datagram if type(datagram) is bytes else bytes(datagram))
+        if type(datagram) is not bytes:
+            datagram = bytes(datagram)
+        return _whole(datagram) or _parse(datagram, whole=False)
     except Exception as exc:  # noqa: BLE001 - the guarantee is "never raises"; tests check this is unused
         return _error_frame(f"internal parser error ({type(exc).__name__}: {exc})")
 
@@ -672,13 +1020,19 @@ def _careful_line(text: str, fields: dict, seen: set, unknown: list):
     return True, None
 
 
-def _parse(data: bytes) -> Frame:
+def _parse(data: bytes, whole: bool = True, lines: bool = True) -> Frame:
+    """``whole``/``lines`` switch the whole-datagram and the per-line fast paths (tests compare
+    all three ways; the results must be identical)."""
+    if whole and data:  # NUL bytes, non-ASCII bytes and '_' send it on (see _WHOLE_DELETE)
+        frame = _whole(data)
+        if frame is not None:
+            return frame
     nul = data.find(b"\0")
     if nul >= 0:
         data = data[:nul]
+    fast_ok = lines and data.isascii() and b"_" not in data
     if b"\r" in data:
         data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
-    fast_ok = data.isascii() and b"_" not in data
     fields: dict = {}
     seen: set = set()
     unknown: list[str] = []
