@@ -49,6 +49,8 @@ from .mirep import MIClip, PoseDecoder, canonical_targets, decode, layout_of, pa
 from .retarget import detect_contacts
 from .strikes import HIT_POINT, KINDS
 
+_sqrt, _cos, _sin = math.sqrt, math.cos, math.sin
+
 CHAIN_VERTICES = 3
 """Vertices of the spine and neck polylines in adapted rows (every actor is re-sampled to it)."""
 BLEND_IN_S = 0.15
@@ -178,23 +180,47 @@ def _orthonormal(m):
     return [xx, yx, zx, xy, yy, zy, xz, yz, zz]
 
 
-def blend_rows(a: list, b: list, w: float) -> list:
-    """The row ``w`` of the way from ``a`` to ``b`` (see the module docstring)."""
+def blend_rows(a: list, b: list, w: float, ma=None, mb=None) -> list:
+    """The row ``w`` of the way from ``a`` to ``b`` (see the module docstring); ``ma``, ``mb``:
+    the rows' middle-joint directions (:func:`_mids`) when the caller has them cached."""
+    return _blend(a, b, w, ma, mb)[0]
+
+
+def _blend(a, b, w, ma=None, mb=None):
+    """:func:`blend_rows` and the blended row's middle-joint directions (entries
+    :data:`_UNK` where not computed)."""
     if w <= 0.0:
-        return list(a)
+        return list(a), (ma or _UNK4)
     if w >= 1.0:
-        return list(b)
+        return list(b), (mb or _UNK4)
     u = 1.0 - w
     out = [u * x + w * y for x, y in zip(a, b)]
     out[3:12] = _orthonormal(out[3:12])
     out[12:21] = _orthonormal(out[12:21])
     for i in _UNITS:
         x, y, z = out[i], out[i + 1], out[i + 2]
-        n = math.sqrt(x * x + y * y + z * z)
+        n = _sqrt(x * x + y * y + z * z)
         if n > 1e-9:
             out[i], out[i + 1], out[i + 2] = x / n, y / n, z / n
-    _blend_swivels(out, a, b, w)
-    return out
+    return out, _blend_swivels(out, a, b, w, ma, mb)
+
+
+def _frame_of(k, ux, uy, uz):
+    """Swivel reference of unit limb axis ``u`` (as :func:`motion.mirep.limb_decode`), flat:
+    ``(rx, ry, rz, qx, qy, qz)`` with ``q = u x r``."""
+    rx, ry, rz = _PRIMARY[k]
+    d = rx * ux + ry * uy + rz * uz
+    px, py, pz = rx - d * ux, ry - d * uy, rz - d * uz
+    n = _sqrt(px * px + py * py + pz * pz)
+    if n < 0.2:
+        rx, ry, rz = _FALLBACK[k]
+        d = rx * ux + ry * uy + rz * uz
+        px, py, pz = rx - d * ux, ry - d * uy, rz - d * uz
+        n = _sqrt(px * px + py * py + pz * pz)
+    if n <= 1e-12:
+        n = 1e-12
+    px, py, pz = px / n, py / n, pz / n
+    return px, py, pz, uy * pz - uz * py, uz * px - ux * pz, ux * py - uy * px
 
 
 def _basis(u, primary, fallback):
@@ -218,52 +244,133 @@ def _unit(v):
     return (v[0] / n, v[1] / n, v[2] / n) if n > 1e-12 else None
 
 
+def _mid(k, x, y, z, swivel):
+    """:func:`middle_direction` of limb ``k`` with axis ``(x, y, z)``, in plain floats."""
+    n = _sqrt(x * x + y * y + z * z)
+    if n <= 1e-12:
+        return None
+    px, py, pz, qx, qy, qz = _frame_of(k, x / n, y / n, z / n)
+    c, s = _cos(swivel), _sin(swivel)
+    return (c * px + s * qx, c * py + s * qy, c * pz + s * qz)
+
+
+_UNK = object()
+"""A middle-joint direction not computed yet (see :func:`_mid_of`)."""
+_UNK4 = (_UNK, _UNK, _UNK, _UNK)
+
+
+def _mid_of(mids, k, row):
+    """``mids[k]`` (a cached direction, None for none) or, when unknown, computed from ``row``."""
+    m = mids[k]
+    if m is _UNK:
+        i = ROW_LIMB + 3 * k
+        m = _mid(k, row[i], row[i + 1], row[i + 2], row[ROW_SWIVEL + k])
+    return m
+
+
+def _mids(row):
+    """The middle-joint directions of the four limbs of ``row`` (see :func:`middle_direction`)."""
+    i, s = ROW_LIMB, ROW_SWIVEL
+    return (_mid(0, row[i], row[i + 1], row[i + 2], row[s]),
+            _mid(1, row[i + 3], row[i + 4], row[i + 5], row[s + 1]),
+            _mid(2, row[i + 6], row[i + 7], row[i + 8], row[s + 2]),
+            _mid(3, row[i + 9], row[i + 10], row[i + 11], row[s + 3]))
+
+
 def middle_direction(k: int, n, swivel: float):
     """Unit direction (parent frame) of limb ``k``'s middle joint off its axis, or None."""
-    u = _unit(n)
-    if u is None:
-        return None
-    r, ur = _basis(u, _PRIMARY[k], _FALLBACK[k])
-    c, s = math.cos(swivel), math.sin(swivel)
-    return (c * r[0] + s * ur[0], c * r[1] + s * ur[1], c * r[2] + s * ur[2])
+    return _mid(k, n[0], n[1], n[2], swivel)
+
+
+def _swivel_to(k, x, y, z, m, default):
+    """:func:`swivel_towards` with the axis as three floats."""
+    return _swivel_mid(k, x, y, z, m, default)[0]
+
+
+def _swivel_mid(k, x, y, z, m, default):
+    """:func:`_swivel_to` and the middle-joint direction it gives (:data:`_UNK` when ``default``)."""
+    if m is None:
+        return default, _UNK
+    n = _sqrt(x * x + y * y + z * z)
+    if n <= 1e-12:
+        return default, _UNK
+    ux, uy, uz = x / n, y / n, z / n
+    mx, my, mz = m
+    d = mx * ux + my * uy + mz * uz
+    ex, ey, ez = mx - d * ux, my - d * uy, mz - d * uz
+    if _sqrt(ex * ex + ey * ey + ez * ez) < 1e-6:
+        return default, _UNK
+    px, py, pz, qx, qy, qz = _frame_of(k, ux, uy, uz)
+    t = math.atan2(ex * qx + ey * qy + ez * qz, ex * px + ey * py + ez * pz)
+    c, s = _cos(t), _sin(t)
+    return t, (c * px + s * qx, c * py + s * qy, c * pz + s * qz)
 
 
 def swivel_towards(k: int, n, m, default: float) -> float:
     """The swivel that puts limb ``k``'s middle joint (axis ``n``) as near direction ``m`` as
     possible: keeps the elbow or knee plane when the axis moves (the reference of the swivel
     switches near its singular direction, the plane must not)."""
-    u = _unit(n)
-    if u is None or m is None:
-        return default
-    d = ik.dot(m, u)
-    perp = (m[0] - d * u[0], m[1] - d * u[1], m[2] - d * u[2])
-    if ik.norm(perp) < 1e-6:
-        return default
-    r, ur = _basis(u, _PRIMARY[k], _FALLBACK[k])
-    return math.atan2(ik.dot(perp, ur), ik.dot(perp, r))
+    return _swivel_to(k, n[0], n[1], n[2], m, default)
 
 
-def _blend_swivels(out, a, b, w):
+_TWO_PI = 2 * math.pi
+
+
+def _blend_swivels(out, a, b, w, ma=None, mb=None):
     """Swivels of a blended row: both rows' elbow or knee directions are expressed as angles in
     the swivel basis of the blended axis and interpolated on the short arc (a linear blend of
-    the directions could pass near the axis, where the swivel is undefined, and flip)."""
+    the directions could pass near the axis, where the swivel is undefined, and flip).
+    ``ma``, ``mb``: the rows' middle directions (:func:`_mids`) when known. Returns the blended
+    row's middle directions."""
+    if ma is None:
+        ma = _UNK4
+    if mb is None:
+        mb = _UNK4
+    pi = math.pi
+    atan2 = math.atan2
+    mo = [_UNK, _UNK, _UNK, _UNK]
     for k in range(4):
         i, s = ROW_LIMB + 3 * k, ROW_SWIVEL + k
-        fallback = a[s] + w * ((b[s] - a[s] + math.pi) % (2 * math.pi) - math.pi)
-        u = _unit(out[i:i + 3])
-        ma = middle_direction(k, a[i:i + 3], a[s])
-        mb = middle_direction(k, b[i:i + 3], b[s])
-        if u is None or ma is None or mb is None:
-            out[s] = fallback
+        x, y, z = out[i], out[i + 1], out[i + 2]
+        n = _sqrt(x * x + y * y + z * z)
+        mak, mbk = _mid_of(ma, k, a), _mid_of(mb, k, b)
+        if n <= 1e-12 or mak is None or mbk is None:
+            out[s] = a[s] + w * ((b[s] - a[s] + pi) % _TWO_PI - pi)
             continue
-        r, ur = _basis(u, _PRIMARY[k], _FALLBACK[k])
-        xa, ya = ik.dot(ma, r), ik.dot(ma, ur)
-        xb, yb = ik.dot(mb, r), ik.dot(mb, ur)
+        rx, ry, rz, qx, qy, qz = _frame_of(k, x / n, y / n, z / n)
+        xa, ya = mak[0] * rx + mak[1] * ry + mak[2] * rz, mak[0] * qx + mak[1] * qy + mak[2] * qz
+        xb, yb = mbk[0] * rx + mbk[1] * ry + mbk[2] * rz, mbk[0] * qx + mbk[1] * qy + mbk[2] * qz
         if xa * xa + ya * ya < 1e-8 or xb * xb + yb * yb < 1e-8:
-            out[s] = fallback
+            out[s] = a[s] + w * ((b[s] - a[s] + pi) % _TWO_PI - pi)
             continue
-        ta = math.atan2(ya, xa)
-        out[s] = ta + w * ((math.atan2(yb, xb) - ta + math.pi) % (2 * math.pi) - math.pi)
+        ta = atan2(ya, xa)
+        t = out[s] = ta + w * ((atan2(yb, xb) - ta + pi) % _TWO_PI - pi)
+        c, sn = _cos(t), _sin(t)
+        mo[k] = (c * rx + sn * qx, c * ry + sn * qy, c * rz + sn * qz)
+    return mo
+
+
+def _limb_joints(lengths, p0, m, nx, ny, nz, md):
+    """Middle and end joints (world) of a limb with normalized vector ``n`` in parent frame
+    ``m`` rooted at ``p0``, its middle joint off the axis in unit direction ``md`` (as
+    :meth:`motion.mirep.PoseDecoder._limb` with the swivel already turned into ``md``)."""
+    a, b, ab, lo = lengths[0], lengths[1], lengths[2], lengths[3]
+    dx, dy, dz = nx * ab, ny * ab, nz * ab
+    norm = _sqrt(dx * dx + dy * dy + dz * dz)
+    if norm > 1e-12:
+        ux, uy, uz = dx / norm, dy / norm, dz / norm
+    else:
+        ux = uy = uz = 0.0
+    length = lo if norm < lo else (ab if norm > ab else norm)
+    cos_a = (a * a + length * length - b * b) / (2 * a * length)
+    cos_a = -1.0 if cos_a < -1.0 else (1.0 if cos_a > 1.0 else cos_a)
+    ac, asn = a * cos_a, a * _sqrt(1.0 - cos_a * cos_a)
+    ex, ey, ez = ac * ux + asn * md[0], ac * uy + asn * md[1], ac * uz + asn * md[2]
+    ox, oy, oz = p0
+    m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
+    ux, uy, uz = ux * length, uy * length, uz * length
+    return ((ox + m0 * ex + m1 * ey + m2 * ez, oy + m3 * ex + m4 * ey + m5 * ez, oz + m6 * ex + m7 * ey + m8 * ez),
+            (ox + m0 * ux + m1 * uy + m2 * uz, oy + m3 * ux + m4 * uy + m5 * uz, oz + m6 * ux + m7 * uy + m8 * uz))
 
 
 def _bend_sine(a: float, b: float, length: float) -> float:
@@ -317,6 +424,15 @@ class Body:
         self.mass = [(p[name], m) for name, m in ik.MASS_POINTS]
         self.n_joints = self.layout.skeleton.n_joints
         self._exact = self.layout
+        # per-limb joints (root, middle, end, distal, toe tip or -1) and per-foot (ankle, toe, tip)
+        self.limb_joints = []
+        for k in range(4):
+            side = ("left", "right")[k % 2]
+            names = ("shoulder", "elbow", "wrist", "hand") if k < 2 else ("hip", "knee", "ankle", "toe")
+            tip = p.get(f"{side}_toe_tip", -1) if k >= 2 else -1
+            self.limb_joints.append(tuple(p[f"{side}_{x}"] for x in names) + (tip,))
+        self.limb_roots = tuple(j[0] for j in self.limb_joints)
+        self.feet = tuple((p[f"{s}_ankle"], p[f"{s}_toe"], p.get(f"{s}_toe_tip", p[f"{s}_toe"])) for s in ("left", "right"))
 
     def between(self, other: "Body", alpha: float, character: Character) -> "Body":
         a, b = self.decoder, other.decoder
@@ -375,6 +491,13 @@ class _Layer:
         self.anchor_world = anchor_world    # (x, z) metres
         self.contacts = contacts            # list of (left, right) bools per frame
         self.loop = loop
+        self._mids = [None] * len(rows)     # middle-joint directions per row, on demand
+
+    def mids(self, i):
+        m = self._mids[i]
+        if m is None:
+            m = self._mids[i] = _mids(self.rows[i])
+        return m
 
     def advance(self, dt):
         self.frame = min(self.frame + dt * self.fps, float(self.last))
@@ -390,13 +513,21 @@ class _Layer:
         return self.contacts[min(int(round(self.frame)), self.last)][side]
 
     def sample(self, ls, frame=None):
+        return self.sample_mids(ls, frame)[0]
+
+    def sample_mids(self, ls, frame=None):
+        """:meth:`sample` and the row's middle-joint directions (limbs are in their parent frames:
+        the placement does not change them)."""
         f = self.frame if frame is None else frame
         i = int(f)
         if i >= self.last:
-            row = list(self.rows[self.last])
+            row, mids = list(self.rows[self.last]), self.mids(self.last)
         else:
             frac = f - i
-            row = blend_rows(self.rows[i], self.rows[i + 1], frac) if frac > 1e-9 else list(self.rows[i])
+            if frac > 1e-9:
+                row, mids = _blend(self.rows[i], self.rows[i + 1], frac, self.mids(i), self.mids(i + 1))
+            else:
+                row, mids = list(self.rows[i]), self.mids(i)
         m = self.yaw
         ax, az = self.anchor_src
         dx, dy, dz = (row[0] - ax) * ls, row[1] * ls, (row[2] - az) * ls
@@ -404,7 +535,7 @@ class _Layer:
         wz = self.anchor_world[1] + m[6] * dx + m[8] * dz
         row[0], row[1], row[2] = wx / ls, dy / ls, wz / ls
         row[3:12] = ik.mm(m, row[3:12])
-        return row
+        return row, mids
 
 
 # ----------------------------------------------------------------------------- output
@@ -506,6 +637,8 @@ class Adapter:
         self._fade_time = 0.0
         self._last_src = None
         self._last_out = None
+        self._lmids = None               # middle directions of _last_out (on demand)
+        self._rm = [_UNK] * 4            # middle directions of the row being adapted
         self._body_now: Body | None = None
         self._shift = (0.0, 0.0)
         self._dt = 1 / 120
@@ -643,25 +776,28 @@ class Adapter:
             self._prev, self._fade = None, 1.0
         self.layer = layer
 
-    def _carried(self, src: list) -> list:
-        """A row of the layer being faded out with the last correction it had riding on it."""
+    def _carried(self, src: list, src_m=_UNK4):
+        """A row of the layer being faded out with the last correction it had riding on it, and
+        its middle-joint directions (``src_m``: those of ``src``)."""
         old = [a + b for a, b in zip(src, self._offset)]
+        old_m = [_UNK, _UNK, _UNK, _UNK]
         last = self._last_out
         body = self._body_now or self.body
         for k, dm in enumerate(self._offset_mid):
             i, sw = ROW_LIMB + 3 * k, ROW_SWIVEL + k
-            m = middle_direction(k, src[i:i + 3], src[sw])
+            x, y, z = src[i], src[i + 1], src[i + 2]
+            m = _mid_of(src_m, k, src)
             if m is None or dm is None:
                 old[sw] = src[sw]
                 continue
-            m = ik.add(m, dm)
+            m = (m[0] + dm[0], m[1] + dm[1], m[2] + dm[2])
             a, b = body.limb_a[k], body.limb_b[k]
-            r = _smooth(_bend_sine(a, b, (a + b) * ik.norm(src[i:i + 3])) / SWIVEL_TRUST_SINE)
-            mp = middle_direction(k, last[i:i + 3], last[sw]) if r < 1.0 and last is not None else None
+            r = _smooth(_bend_sine(a, b, (a + b) * _sqrt(x * x + y * y + z * z)) / SWIVEL_TRUST_SINE)
+            mp = self._last_mid(k) if r < 1.0 and last is not None else None
             if mp is not None:      # a straight source limb's swivel is noise (see _apply_limb)
                 m = (r * m[0] + (1.0 - r) * mp[0], r * m[1] + (1.0 - r) * mp[1], r * m[2] + (1.0 - r) * mp[2])
-            old[sw] = swivel_towards(k, old[i:i + 3], m, src[sw])
-        return old
+            old[sw], old_m[k] = _swivel_mid(k, old[i], old[i + 1], old[i + 2], m, src[sw])
+        return old, old_m
 
     def _current_body(self) -> Body:
         if self._morph is None:
@@ -710,15 +846,20 @@ class Adapter:
                 pin.point = (ax + (x - ax) * k, y * k, az + (z - az) * k)
 
         # 1. sample and blend
-        src = layer.sample(ls)
+        src, src_m = layer.sample_mids(ls)
         if self._prev is not None and self._fade < 1.0:
-            old = self._carried(self._prev.sample(ls))
-            row = blend_rows(old, src, _smooth(self._fade))
+            old, old_m = self._carried(*self._prev.sample_mids(ls))
+            row, row_m = _blend(old, src, _smooth(self._fade), old_m, src_m)
         else:
             self._prev = None
-            row = src
-        self._last_src = row
+            row, row_m = src, src_m
+        sx, sz = self._shift             # the balance shift so far (see _balance); ``row`` is fresh
+        if sx != 0.0 or sz != 0.0:
+            row[0] += sx / ls
+            row[2] += sz / ls
+        self._last_src = row             # the cross-fade's offsets are of the IK, the shift stays
         row = list(row)
+        self._rm = list(row_m)           # middle directions of ``row`` as the IK changes it
         dec = body.decoder
         pos = dec.positions_from_row(row, CHAIN_VERTICES, CHAIN_VERTICES)
 
@@ -759,6 +900,7 @@ class Adapter:
             pos = self._solve_leg(body, row, pos, side, pin)
 
         self._last_out = row
+        self._lmids = self._rm
         if hit_now:
             st.hit_done = True
             st.hit_groups = groups
@@ -829,15 +971,15 @@ class Adapter:
 
     def _update_pins(self, body: Body, pos, layer: _Layer, dt: float, st) -> dict:
         out = {}
-        p = body.points
-        for side, name in enumerate(("left", "right")):
+        contacts = layer.contacts[min(int(round(layer.frame)), layer.last)]
+        for side, (j_ankle, j_toe, j_tip) in enumerate(body.feet):
             if st is not None and st.limb == 2 + side:
                 self._pins.pop(side, None)
                 continue
-            ankle = pos[p[f"{name}_ankle"]]
-            low = min(pos[p[f"{name}_toe"]][1], pos[p.get(f"{name}_toe_tip", p[f"{name}_toe"])][1])
+            ankle = pos[j_ankle]
+            low = min(pos[j_toe][1], pos[j_tip][1])
             pin = self._pins.get(side)
-            contact = layer.contact(side)
+            contact = contacts[side]
             if contact and pin is not None and not pin.free:
                 out[side] = pin
             elif contact and low < FOOT_LOW_M and (pin is None or pin.free):
@@ -873,36 +1015,52 @@ class Adapter:
         fp = row[3:12]
         return ik.mm(fp, row[12:21]) if limb < 2 else tuple(fp)
 
+    def _last_mid(self, k):
+        """Middle-joint direction of limb ``k`` in the last output row (computed once per frame)."""
+        m = self._lmids
+        if m is None:
+            m = self._lmids = [_UNK] * 4
+        d = m[k]
+        if d is _UNK:
+            d = m[k] = _mid_of(m, k, self._last_out)
+        return d
+
     def _apply_limb(self, body: Body, row, pos, limb: int, n) -> dict:
         """Write limb ``limb``'s normalized vector ``n`` into ``row`` and move its joints in ``pos``."""
         i = ROW_LIMB + 3 * limb
         sw = ROW_SWIVEL + limb
-        m = middle_direction(limb, row[i:i + 3], row[sw])
-        last = self._last_out
-        if last is not None and m is not None:
+        x, y, z = row[i], row[i + 1], row[i + 2]
+        m = _mid_of(self._rm, limb, row)
+        if self._last_out is not None and m is not None:
             # the elbow or knee plane of a (nearly) straight source limb is noise that a bent
             # adapted limb would show as a flip: lean on the last output's plane instead
-            ab = body.limb_a[limb] + body.limb_b[limb]
-            r = _smooth(_bend_sine(body.limb_a[limb], body.limb_b[limb], ab * ik.norm(row[i:i + 3])) / SWIVEL_TRUST_SINE)
+            a, b = body.limb_a[limb], body.limb_b[limb]
+            r = _smooth(_bend_sine(a, b, (a + b) * _sqrt(x * x + y * y + z * z)) / SWIVEL_TRUST_SINE)
             if r < 1.0:
-                mp = middle_direction(limb, last[i:i + 3], last[sw])
+                mp = self._last_mid(limb)
                 if mp is not None:
-                    m = (r * m[0] + (1.0 - r) * mp[0], r * m[1] + (1.0 - r) * mp[1], r * m[2] + (1.0 - r) * mp[2])
-        row[sw] = swivel_towards(limb, n, m, row[sw])
-        row[i], row[i + 1], row[i + 2] = n
-        p = body.points
-        side = ("left", "right")[limb % 2]
-        names = ("shoulder", "elbow", "wrist", "hand") if limb < 2 else ("hip", "knee", "ankle", "toe")
-        j0, j1, j2, j3 = (p[f"{side}_{x}"] for x in names)
-        frame = self._limb_frame(row, limb)
-        mid, end = body.decoder._limb(limb, pos[j0], frame, n[0], n[1], n[2], row[ROW_SWIVEL + limb])
-        shift = ik.sub(end, pos[j2])
+                    q = 1.0 - r
+                    m = (r * m[0] + q * mp[0], r * m[1] + q * mp[1], r * m[2] + q * mp[2])
+        nx, ny, nz = n
+        s, md = _swivel_mid(limb, nx, ny, nz, m, row[sw])
+        self._rm[limb] = md
+        row[sw] = s
+        row[i], row[i + 1], row[i + 2] = nx, ny, nz
+        j0, j1, j2, j3, tip = body.limb_joints[limb]
+        frame = ik.mm(row[3:12], row[12:21]) if limb < 2 else row[3:12]
+        if md is _UNK:
+            mid, end = body.decoder._limb(limb, pos[j0], frame, nx, ny, nz, s)
+        else:
+            mid, end = _limb_joints(body.decoder.limbs[limb], pos[j0], frame, nx, ny, nz, md)
+        old = pos[j2]
+        dx, dy, dz = end[0] - old[0], end[1] - old[1], end[2] - old[2]
         pos = dict(pos)
         pos[j1], pos[j2] = mid, end
-        pos[j3] = ik.add(pos[j3], shift)
-        tip = p.get(f"{side}_toe_tip")
-        if limb >= 2 and tip is not None:
-            pos[tip] = ik.add(pos[tip], shift)
+        q = pos[j3]
+        pos[j3] = (q[0] + dx, q[1] + dy, q[2] + dz)
+        if tip >= 0:
+            q = pos[tip]
+            pos[tip] = (q[0] + dx, q[1] + dy, q[2] + dz)
         return pos
 
     def _reach(self, body: Body, row, pos, st: _Strike, target):
@@ -1000,50 +1158,51 @@ class Adapter:
             row[i:i + 3] = ik.mtv(fc2, world)
 
     def _balance(self, body: Body, row, pos, st, target, pins, reached):
+        """The balance step. The pose arrives already carrying the last frame's shift (see
+        :meth:`step`: so that pins and the pelvis drop see the feet where they will be drawn);
+        the shift's goal is taken on the unshifted pose, as an absolute shift, and the pose
+        moves by the change of the shift only."""
         supports = [pin.point for pin in pins.values() if not pin.free]
-        com = ik.center_of_mass(pos, body.mass)
-        wx, wz = ik.balance_shift(com, supports, BALANCE_RADIUS_M)
-        # the shift follows its goal at a bounded speed: the support changes when a foot lands
         bx, bz = self._shift
+        cx, cy, cz = ik.center_of_mass(pos, body.mass)
+        wx, wz = ik.balance_shift((cx - bx, cy, cz - bz), supports, BALANCE_RADIUS_M)
+        # the shift follows its goal at a bounded speed: the support changes when a foot lands
         step = BALANCE_SPEED * self._dt
         ex, ez = wx - bx, wz - bz
         e = math.hypot(ex, ez)
         if e > step:
             ex, ez = ex * step / e, ez * step / e
-        self._shift = (bx + ex, bz + ez)
-        dx, dz = self._shift[0] - bx, self._shift[1] - bz
-        dx, dz = self._shift
-        if dx == 0.0 and dz == 0.0:
+        if ex == 0.0 and ez == 0.0:
             return pos, reached
         ls = body.leg_scale
-        saved = list(row)
-        row[0] += dx / ls
-        row[2] += dz / ls
-        moved = {j: (q[0] + dx, q[1], q[2] + dz) for j, q in pos.items()}
         if st is None:
-            return moved, reached
+            self._shift = (bx + ex, bz + ez)
+            row[0] += ex / ls
+            row[2] += ez / ls
+            return {j: (q[0] + ex, q[1], q[2] + ez) for j, q in pos.items()}, reached
         limb = st.limb
-        side = ("left", "right")[limb % 2]
-        root_joint = body.points[f"{side}_shoulder"] if limb < 2 else body.points[f"{side}_hip"]
-        n, ok, _ = ik.limb_reach(moved[root_joint], self._limb_frame(row, limb), target,
+        r = pos[body.limb_roots[limb]]
+        n, ok, _ = ik.limb_reach((r[0] + ex, r[1], r[2] + ez), self._limb_frame(row, limb), target,
                                  body.limb_a[limb], body.limb_b[limb])
-        if reached and not ok:      # balance must not cost the hit
-            row[:] = saved
+        if reached and not ok:      # balance must not cost the hit: the shift waits
             return pos, reached
+        self._shift = (bx + ex, bz + ez)
+        row[0] += ex / ls
+        row[2] += ez / ls
+        moved = {j: (q[0] + ex, q[1], q[2] + ez) for j, q in pos.items()}
         return self._apply_limb(body, row, moved, limb, n), ok
 
     def _solve_leg(self, body: Body, row, pos, side: int, pin: _Pin):
-        p = body.points
-        name = ("left", "right")[side]
-        ankle = pos[p[f"{name}_ankle"]]
-        goal = pin.point
+        limb = 2 + side
+        ankle = pos[body.feet[side][0]]
+        gx, gy, gz = pin.point
         if pin.free:
             u = _smooth(1.0 - pin.release / FOOT_RELEASE_S)
-            goal = tuple(g + u * (a - g) for g, a in zip(goal, ankle))
-        if ik.norm(ik.sub(goal, ankle)) < 1e-7:
+            gx, gy, gz = gx + u * (ankle[0] - gx), gy + u * (ankle[1] - gy), gz + u * (ankle[2] - gz)
+        dx, dy, dz = gx - ankle[0], gy - ankle[1], gz - ankle[2]
+        if dx * dx + dy * dy + dz * dz < 1e-14:
             return pos
-        limb = 2 + side
-        n, _, _ = ik.limb_reach(pos[p[f"{name}_hip"]], tuple(row[3:12]), goal, body.limb_a[limb], body.limb_b[limb])
+        n, _, _ = ik.limb_reach(pos[body.limb_roots[limb]], row[3:12], (gx, gy, gz), body.limb_a[limb], body.limb_b[limb])
         return self._apply_limb(body, row, pos, limb, n)
 
 

@@ -134,9 +134,9 @@ PUNCH_STEP_BOUND_M = 0.12
 STEP_BOUND_M = 0.12
 CONTINUITY_TARGETS = {"left_punch": (0.0, 1.62, 0.5), "right_punch": (0.0, 1.62, 0.55),
                       "left_kick": (0.0, 1.4, 0.65), "right_kick": (0.0, 1.4, 0.65)}
-# Issue 6 open: in this left punch (a 30 fps clip) the left knee jumps 0.22 m on the first frame
-# of the blend-out to the guard. strict: passing flags it.
-LEFT_PUNCH_OPEN = pytest.mark.xfail(strict=True, reason="issue 6 open: knee pop at blend-out of a left punch")
+# This left punch once popped its left knee 0.22 m on the first frame of the blend-out: the
+# balance shift was applied after the foot pins were taken (a pin landed off the drawn foot) and
+# rode twice on the faded-out clip. Now the shift is carried from frame to frame before pins.
 
 
 def test_punch_is_continuous_through_blend_in_and_out(world):
@@ -145,7 +145,7 @@ def test_punch_is_continuous_through_blend_in_and_out(world):
 
 
 @pytest.mark.parametrize("switch", [False, True], ids=["plain", "switch"])
-@pytest.mark.parametrize("kind", [pytest.param(k, marks=LEFT_PUNCH_OPEN) if k == "left_punch" else k for k in KINDS])
+@pytest.mark.parametrize("kind", KINDS)
 def test_every_kind_is_continuous_through_blend_in_out_and_switch(world, kind, switch):
     _, chars, _, _ = world
 
@@ -158,12 +158,7 @@ def test_every_kind_is_continuous_through_blend_in_out_and_switch(world, kind, s
     assert _max_step(poses) < STEP_BOUND_M
 
 
-# Issue 6 open: in this left punch a planted ankle ends up 3.7 cm from its pin. strict.
-LEFT_PUNCH_SLIDE_OPEN = pytest.mark.xfail(strict=True, reason="issue 6 open: a planted foot slides 3.7 cm in a left punch")
-
-
-@pytest.mark.parametrize("kind", [pytest.param(k, marks=LEFT_PUNCH_SLIDE_OPEN) if k == "left_punch" else k
-                                  for k in KINDS])
+@pytest.mark.parametrize("kind", KINDS)
 def test_planted_feet_slide_less_than_1cm_during_the_strike(world, kind):
     held = []
 
