@@ -51,6 +51,8 @@ class Command(enum.Enum):
     TOGGLE_FOLLOW = "toggle_follow"         # the fighter keeps facing / following the user, or not
     TOGGLE_PAUSE = "toggle_pause"
     MARK = "mark"                           # a researcher's marker in the session log (and trigger)
+    RESET_POSITION = "reset_position"       # the fighter back to its start position
+    QUIT = "quit"                           # end the session
 
 
 class KeyMapError(ValueError):
@@ -87,11 +89,11 @@ def _default_key_map() -> dict[int, Binding]:
         # numeric keypad: the supervisor's usual device
         "KP_4": "left_punch", "KP_6": "right_punch", "KP_1": "left_kick", "KP_3": "right_kick",
         "KP_PLUS": "next_character", "KP_MINUS": "previous_character",
-        "KP_ENTER": "toggle_follow", "KP_0": "toggle_pause", "KP_DOT": "mark",
+        "KP_ENTER": "toggle_follow", "KP_0": "toggle_pause", "KP_DOT": "mark", "KP_5": "reset_position",
         # a plain keyboard
         "A": "left_punch", "D": "right_punch", "Z": "left_kick", "C": "right_kick",
         "PAGE_DOWN": "next_character", "PAGE_UP": "previous_character",
-        "F": "toggle_follow", "SPACE": "toggle_pause", "M": "mark",
+        "F": "toggle_follow", "SPACE": "toggle_pause", "M": "mark", "R": "reset_position", "Q": "quit",
     }
     keys.update({str(n): f"select_character {n}" for n in range(1, 10)})
     return parse_key_map(keys)

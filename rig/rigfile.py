@@ -32,7 +32,9 @@ Schema (``?`` = optional, with its default)::
                    only), pixels [w, h], output? "0", presenter? (default display.stereo),
                    fullscreen? true
     [fighter]?     start_position_m? [0, 0, -1], distance_band_m? [0.8, 1.6] (horizontal distance
-                   from the user's head the fighter strikes from), character? ""
+                   from the user's head the fighter strikes from), character? "",
+                   head_radius_m? 0.12 (a strike whose hit point lands this near the tracked
+                   head target is a hit, else a miss)
     [supervisor]?  [supervisor.keys]? key name -> command (as ``drivers.keypad``)
     [log]?         directory? "vrfighter-logs", csv? true
     [devices]?     [devices.emitter]? [devices.keypad]? [devices.trigger]?: the tables the
@@ -71,11 +73,11 @@ HEAD_SOURCES = ("auto", "6d", "3d")
 #: The supervisor commands (mirrors ``drivers.keypad.Command``); ``select_character N`` takes N >= 1.
 SUPERVISOR_COMMANDS = ("left_punch", "right_punch", "left_kick", "right_kick", "next_character",
                        "previous_character", "select_character", "toggle_follow", "toggle_pause",
-                       "mark")
+                       "mark", "reset_position", "quit")
 DEFAULT_SUPERVISOR_KEYS = {
     "A": "left_punch", "D": "right_punch", "Z": "left_kick", "C": "right_kick",
     "PAGE_DOWN": "next_character", "PAGE_UP": "previous_character",
-    "F": "toggle_follow", "SPACE": "toggle_pause", "M": "mark",
+    "F": "toggle_follow", "SPACE": "toggle_pause", "M": "mark", "R": "reset_position", "Q": "quit",
     **{str(n): f"select_character {n}" for n in range(1, 10)},
 }
 
@@ -297,6 +299,7 @@ class FighterConfig:
     start_position_m: Vec3 = (0.0, 0.0, -1.0)
     distance_band_m: tuple[float, float] = (0.8, 1.6)
     character: str | None = None
+    head_radius_m: float = 0.12
 
 
 @dataclass(frozen=True)
@@ -874,7 +877,7 @@ def _read_fighter(c: _Checker, doc: Mapping) -> FighterConfig | None:
     f = c.table(doc, "fighter", "fighter")
     if f is None:
         return None if "fighter" in doc else d
-    c.unknown(f, {"start_position_m", "distance_band_m", "character"}, "fighter")
+    c.unknown(f, {"start_position_m", "distance_band_m", "character", "head_radius_m"}, "fighter")
     n_before = len(c.problems)
     start = c.get(f, "start_position_m", "fighter", "vec3", d.start_position_m)
     if start is not None and max(abs(v) for v in start) > 50.0:
@@ -883,9 +886,12 @@ def _read_fighter(c: _Checker, doc: Mapping) -> FighterConfig | None:
     if band is not None and not 0.0 < band[0] < band[1] <= 10.0:
         c.bad("fighter.distance_band_m", f"need 0 < near < far <= 10 m, got {list(band)}")
     character = c.get(f, "character", "fighter", "str", "") or None
+    radius = c.get(f, "head_radius_m", "fighter", "float", d.head_radius_m)
+    if radius is not None and not 0.01 <= radius <= 0.5:
+        c.bad("fighter.head_radius_m", f"need 0.01 to 0.5 m (a head is about 0.1 m in radius), got {radius}")
     if len(c.problems) > n_before:
         return None
-    return FighterConfig(start, band, character)
+    return FighterConfig(start, band, character, radius)
 
 
 def _check_key_table(c: _Checker, table: Mapping, where: str) -> dict[str, str] | None:
@@ -1237,6 +1243,7 @@ def dump_rig(rig: Rig, header: str | None = None) -> str:
     w(f"distance_band_m = {_fmt(f.distance_band_m)}   # horizontal distance to the user's head it strikes from")
     if f.character:
         w(f"character = {_fmt(f.character)}")
+    w(f"head_radius_m = {_fmt(f.head_radius_m)}   # a hit lands this near the head target")
     w("")
     w("# key name -> command: " + ", ".join(c + " N" if c == "select_character" else c
                                            for c in SUPERVISOR_COMMANDS))

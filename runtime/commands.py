@@ -33,7 +33,7 @@ from drivers.keypad import Command, KeyMapError, SupervisorCommand, parse_key
 
 STRIKES = ("left_punch", "right_punch", "left_kick", "right_kick")
 CHARACTER_COMMANDS = ("next_character", "previous_character", "select_character", "character")
-COMMANDS = tuple(c.value for c in Command) + ("character", "reset_position", "quit")
+COMMANDS = tuple(dict.fromkeys([c.value for c in Command] + ["character", "reset_position", "quit"]))
 """Every command the bus carries."""
 SOURCES = ("script", "terminal", "window", "keypad", "api")
 

@@ -326,7 +326,7 @@ class Session:
         self._load()
         script = self._script()
         self.rate_hz = float(self.rig.display.refresh_hz)
-        self.head_radius = float(getattr(self.rig.fighter, "head_radius_m", 0.12) or 0.12)
+        self.head_radius = float(self.rig.fighter.head_radius_m)
         self.t0 = self.clock()
         slog = self._open_log()
         self.slog = slog

@@ -203,6 +203,7 @@ def test_toml_syntax_error_has_the_line():
     (("display", "near_m"), 200.0, "display.near_m", "near_m < far_m"),
     (("display", "refresh_hz"), 5, "display.refresh_hz", "20..480"),
     (("fighter", "distance_band_m"), [1.6, 0.8], "fighter.distance_band_m", "0 < near < far"),
+    (("fighter", "head_radius_m"), 120, "fighter.head_radius_m", "0.01 to 0.5 m"),
     (("supervisor", "keys", "A"), "left_punhc", "supervisor.keys.A", "did you mean 'left_punch'"),
     (("supervisor", "keys", "1"), "select_character", "supervisor.keys.1", "needs a number"),
     (("supervisor", "keys", "a"), "mark", "supervisor.keys.a", "same key as 'A'"),
@@ -288,6 +289,7 @@ pixels = [1920, 1080]
     assert rig.name == "min"
     assert np.allclose(rig.tracker.to_room.rotation, [[1, 0, 0], [0, 0, 1], [0, -1, 0]])   # Normal mode default
     assert rig.head.source == "auto" and rig.fighter.distance_band_m == (0.8, 1.6)
+    assert rig.fighter.head_radius_m == 0.12
     assert rig.supervisor.keys == DEFAULT_SUPERVISOR_KEYS
     assert not rig.devices.emitter.enabled
     assert parse_rig(dump_rig(rig)) == rig
