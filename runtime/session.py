@@ -395,6 +395,7 @@ class Session:
                 self.key_reader = reader
                 restore.append(reader.stop)
         self.devices = None
+        self.trigger = None
         if o.devices:
             try:
                 from .cmd_devices import absent_line, open_optional_devices
@@ -403,6 +404,9 @@ class Session:
                 self.devices = devices
                 if devices.keypad is not None:
                     self.bus.add_keypad(devices.keypad)
+                if devices.trigger is not None:
+                    self.trigger = devices.trigger
+                    self._trigger_offset = time.perf_counter() - (self.clock() - self.t0)
                 line = absent_line(devices.statuses)
                 if line:
                     log.info("%s", line)
@@ -481,9 +485,19 @@ class Session:
         console_due = 0.0
         is_tty = bool(o.console and not o.headless and self.out is not None and getattr(self.out, "isatty", lambda: False)())
 
+        trigger = self.trigger
+        trigger_events = trigger_map()
+
         def emit(name: str, t: float, fields: dict) -> None:
             slog.event(name, t=t, **fields)
             board.apply(name, {**fields, "t": t})
+            if trigger is not None:
+                key = name if name != "command" else ("mark" if fields.get("command") == "mark" else None)
+                if name == "selection":
+                    key = "selection" if fields.get("applied") else None
+                event = trigger_events.get(key)
+                if event is not None:
+                    trigger.send(event)
 
         try:
             while not self._stop.is_set():
@@ -586,7 +600,7 @@ class Session:
                            fr=rec.frame.fr if fresh and rec.frame is not None else None,
                            latency_ms=None if latency is None else round(latency, 3),
                            frame_ms=round(frame_ms[-1], 3) if frame_ms else None,
-                           **{key: round(v, 4) for key, v in stage.items()})
+                           **self._trigger_rows(trigger), **{key: round(v, 4) for key, v in stage.items()})
                 g = self.clock()
                 stage["log_ms"] = (g - f) * 1e3
                 for key, v in stage.items():
@@ -603,6 +617,18 @@ class Session:
         return SessionResult(slog.path, k, duration, counts["strikes"], counts["hits"], counts["misses"],
                              self.stop_reason or "stopped", timings, frame_ms, latency_ms, cmd_latency,
                              getattr(self, "render_info", ""), errors)
+
+    def _trigger_rows(self, trigger) -> dict:
+        """``{"triggers": [[event, code, requested_t, sent_t, error], ...]}`` for the markers the
+        trigger wrote since the last frame (session seconds), or nothing."""
+        if trigger is None:
+            return {}
+        markers = trigger.markers()
+        if not markers:
+            return {}
+        off = self._trigger_offset
+        return {"triggers": [[m.event.value, m.code, round(m.requested_s - off, 6),
+                              None if m.sent_s is None else round(m.sent_s - off, 6), m.error] for m in markers]}
 
     def _selection(self, res, t, k, out, jobs, animator, fighter, emit, cmd_latency, failed) -> None:
         req = res.job.request
@@ -683,6 +709,15 @@ class Session:
             self.stop("window closed")
 
 
+def trigger_map() -> dict:
+    """Session event -> :class:`drivers.trigger.TriggerEvent`: the fighter's ``strike_start`` is
+    the commanded strike, an applied ``selection`` the motion's start (its first frame is the
+    next one), ``hit``, ``miss``, ``character``, and the supervisor's ``mark``."""
+    from drivers.trigger import TriggerEvent as E
+    return {"strike_start": E.STRIKE_COMMANDED, "selection": E.STRIKE_START, "hit": E.HIT, "miss": E.MISS,
+            "character": E.CHARACTER_SWITCH, "mark": E.MARK}
+
+
 def window_key_map(rig) -> dict[int, tuple]:
     """glfw key code -> ``(command, argument)`` from the rig's ``[supervisor.keys]``, plus the
     console's own keys where free (``Q``/Escape quit, ``R`` reset position)."""
@@ -700,4 +735,4 @@ def window_key_map(rig) -> dict[int, tuple]:
 
 
 __all__ = ["TIMING_KEYS", "SessionOptions", "SessionResult", "SessionError", "Session", "database_hash",
-           "sim_motion", "window_key_map"]
+           "sim_motion", "trigger_map", "window_key_map"]

@@ -238,3 +238,27 @@ def test_follow_animator_places_the_body_in_the_room():
         back = compose(base, origin, facing)
         assert back.position == pytest.approx(root.position, abs=1e-12)
         assert back.yaw == pytest.approx(root.yaw, abs=1e-12)
+
+
+def test_trigger_markers_go_out_for_the_strike_events(tmp_path, mocap_dir):
+    """A serial trigger (pyserial's loop:// port) in the rig file: the strike's command, its
+    motion start, its hit and a supervisor mark each send their byte, logged in the frame rows
+    at the time they happened."""
+    from runtime.session import Session, SessionOptions
+    from runtime.sessionlog import read_log
+    rig = tmp_path / "laptop-trigger.toml"
+    rig.write_text((REPO / "calibration/rigs/laptop.toml").read_text()
+                   + '\n[devices.trigger]\nenabled = true\nport = "loop://"\nbaudrate = 115200\n')
+    options = SessionOptions(rig=str(rig), sim=True, headless=True, render=False, data_dir=str(mocap_dir),
+                             character="man", log_path=str(tmp_path / "trigger.jsonl"), console=False,
+                             script_text="2.0 right_punch\n4.0 mark\n", duration_s=5.0)
+    result = Session(options).run()
+    log = read_log(result.log_path, strict=True)
+    markers = [m for f in log.frames for m in f.get("triggers", ())]
+    assert [m[0] for m in markers] == ["strike_commanded", "strike_start", "hit", "mark"]
+    assert [m[1] for m in markers] == [1, 2, 3, 6]
+    assert all(m[3] is not None and m[4] is None for m in markers)      # written, no error
+    when = {"strike_commanded": log.events("strike_start")[0]["t"], "hit": log.events("hit")[0]["t"]}
+    for m in markers:
+        if m[0] in when:
+            assert abs(m[2] - when[m[0]]) < 0.02
