@@ -180,6 +180,8 @@ class Session:
         self.out = out
         self.on_frame = on_frame      # called at the end of every frame in the frame thread (tests, tools)
         self.window = None
+        self.controller = None
+        self.notes: list[str] = []
         self._stop = threading.Event()
         self.stop_reason = ""
         self._threads: list = []
@@ -263,17 +265,46 @@ class Session:
         o, tc = self.options, self.rig.tracker
         port = o.port if o.port is not None else (0 if o.sim else tc.port)
         allowed = ["127.0.0.1"] if o.sim else (list(tc.allowed_hosts) or None)
+        controller = None if o.sim else (tc.controller or None)
         try:
             self.receiver = Receiver(port=port, multicast_group=None if o.sim else tc.multicast_group,
                                      interface=tc.interface, allowed_sources=allowed,
-                                     lost_after=max(0.25, 5.0 / tc.rate_hz))
+                                     lost_after=max(0.25, 5.0 / tc.rate_hz), firewall_to=controller)
         except OSError as err:
             raise SessionError(f"tracker: cannot listen on UDP port {port}: {err}") from None
         self.receiver.start()
         self._threads.append(self.receiver)
         self.sim_tracker = None
+        self.controller = None
         if o.sim:
             self._start_sim(self.receiver.port)
+        elif controller:
+            self._start_controller(controller, tc.command_port)
+
+    def _start_controller(self, host: str, port: int) -> None:
+        """Ask the DTrack controller to start the measurement (as ART's SDK does); a controller that
+        does not answer is a note, not the end: it may already be measuring."""
+        from drivers.dtrack_command import DTrackCommand
+        client = DTrackCommand(host, port, timeout=2.0)
+        try:
+            client.tracking_start()
+            self.controller = client
+            self.notes.append(f"tracker: measurement started on the controller {client.where}")
+        except Exception as err:   # noqa: BLE001 - timeouts, refusals, protocol errors alike
+            client.close()
+            self.notes.append(f"tracker: could not start the measurement on {client.where} ({err}); "
+                              "listening anyway")
+
+    def _stop_controller(self) -> None:
+        client, self.controller = self.controller, None
+        if client is None:
+            return
+        try:
+            client.tracking_stop()
+        except Exception as err:   # noqa: BLE001
+            self.notes.append(f"tracker: stopping the measurement on {client.where} failed ({err})")
+        finally:
+            client.close()
 
     def _start_sim(self, port: int) -> None:
         from sim.constellation import GlassesBody, MarkerModel, parse_occlusion
@@ -331,6 +362,7 @@ class Session:
         slog = self._open_log()
         self.slog = slog
         errors: list[str] = []
+        self.notes = errors
         renderer = window = None
         restore = []
         try:
@@ -359,6 +391,7 @@ class Session:
                 except Exception:   # noqa: BLE001
                     pass
             self._stop.set()
+            self._stop_controller()
             for thread in self._threads:
                 try:
                     thread.stop()

@@ -262,3 +262,68 @@ def test_trigger_markers_go_out_for_the_strike_events(tmp_path, mocap_dir):
     for m in markers:
         if m[0] in when:
             assert abs(m[2] - when[m[0]]) < 0.02
+
+
+def test_wall_mode_starts_the_controller_and_takes_only_its_datagrams(tmp_path, mocap_dir):
+    """Without --sim: the rig's tracker port and allowed hosts, `dtrack2 tracking start` to the
+    rig's controller at start and `stop` at the end. A fake controller on loopback (the
+    simulator's command server and sender) streams only while its measurement runs; a stranger
+    sending from another address is dropped and counted."""
+    import threading
+    from sim.command_server import CommandServer, ControllerState
+    from sim.head_motion import StandingSway
+    from sim.sender import UdpSender
+    from sim.tracker import SimTracker, run_stream, stream_items
+    from runtime.session import Session, SessionOptions
+    from runtime.sessionlog import read_log
+
+    state = ControllerState(tracking=False)
+    changes = []
+    state.on_change = changes.append
+    stop = threading.Event()
+    with CommandServer(state, "127.0.0.1", 0) as server:
+        text = (REPO / "calibration/rigs/wall.toml").read_text()
+        text = text.replace('allowed_hosts = []', 'allowed_hosts = ["127.0.0.1"]')
+        text = text.replace('controller = ""', 'controller = "127.0.0.1"')
+        text = text.replace("command_port = 50105", f"command_port = {server.port}")
+        rig = tmp_path / "wall-test.toml"
+        rig.write_text(text)
+        threads = []
+
+        def on_frame(session, k, t):
+            if k == 0:
+                tracker = SimTracker(StandingSway(centre=(0.0, 1.65, 1.5)))
+                sender = UdpSender("127.0.0.1", session.receiver.port)
+                th = threading.Thread(target=run_stream, args=(stream_items(tracker), sender.send),
+                                      kwargs={"state": state, "stop": stop}, daemon=True)
+                th.start()
+                threads.append((th, sender))
+                # a stranger (another loopback address) is not the controller
+                stranger = __import__("socket").socket(2, 2)
+                try:
+                    stranger.bind(("127.0.0.2", 0))
+                    stranger.sendto(b"fr 1\r\n6dcal 1\r\n", ("127.0.0.1", session.receiver.port))
+                    threads.append((None, stranger))
+                except OSError:
+                    stranger.close()
+
+        options = SessionOptions(rig=str(rig), sim=False, headless=True, render=False, data_dir=str(mocap_dir),
+                                 character="man", log_path=str(tmp_path / "wall.jsonl"), console=False,
+                                 devices=False, port=0, script_text="2.0 left_punch\n", duration_s=4.0)
+        session = Session(options, on_frame=on_frame)
+        result = session.run()
+        stop.set()
+        for th, sock in threads:
+            if th is not None:
+                th.join(2.0)
+            sock.close()
+        stats = session.receiver.stats()
+    assert changes == [True, False]               # started at the beginning, stopped at the end
+    assert any("measurement started" in n for n in result.errors)
+    log = read_log(result.log_path, strict=True)
+    assert log.header["mode"] == "tracker"
+    assert [e["first"] for e in log.events("tracking_reacquired")] == [True]
+    (hit,) = log.events("hit")
+    assert hit["limb"] == "left_hand" and hit["error_m"] <= 0.03
+    if any(sock is not None and th is None for th, sock in threads):
+        assert stats.rejected_sources >= 1
