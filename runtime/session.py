@@ -26,10 +26,11 @@ Threads::
   one frame row per frame with its stage timings).
 
 Pacing. In a window the swap (vsync) paces the loop. Headless, a clock does, at the display
-rate, *locked to the tracker*: while datagrams come, a frame starts as soon as the next
-datagram is in (but not sooner than 0.9 periods after the last frame), so the head the frame
-uses is fresh (the tracker-to-frame latency the benchmark quotes); when none comes for 1.5
-periods the clock starts the frame anyway.
+rate; when the tracker runs at the display rate (within 10 %) the frames are *locked to the
+tracker*: while datagrams come, a frame starts as soon as the next datagram is in (but not
+sooner than 0.9 periods after the last frame), so the head the frame uses is fresh (the
+tracker-to-frame latency the benchmark quotes); when none comes for 1.5 periods the clock
+starts the frame anyway.
 
 Shutdown: ``q`` (console or window), the window's close button, ``quit`` from any source,
 Ctrl-C, SIGTERM or the end of ``duration_s``: the loop ends at the next frame, the threads are
@@ -497,6 +498,9 @@ class Session:
 
         o = self.options
         period = 1.0 / self.rate_hz
+        tracker_gap_s = 1.5 / self.rig.tracker.rate_hz
+        # frames lock onto the datagrams when the tracker runs at (about) the display rate
+        locked = abs(self.rig.tracker.rate_hz - self.rate_hz) <= 0.1 * self.rate_hz
         fighter, animator, head, receiver, worker, bus = (self.fighter, self.animator, self.head, self.receiver,
                                                           self.worker, self.bus)
         board = StatusBoard()
@@ -511,6 +515,7 @@ class Session:
         prev_out = None
         failed = [None]                    # the strike whose search failed (it recovers next frame)
         last_frame_start = None
+        due = self.clock()
         last_datagram_at = -math.inf
         k = 0
         head_state = head.state
@@ -538,11 +543,13 @@ class Session:
                 if window is None:
                     now = self.clock()
                     if last_frame_start is not None:
-                        earliest = last_frame_start + 0.9 * period
-                        latest = last_frame_start + (1.5 if now - last_datagram_at < 0.1 else 1.0) * period
+                        due = due + period if now - due < period else now   # the clock's schedule
+                        earliest = last_frame_start + 0.9 * period if locked else due
+                        streaming = locked and now - last_datagram_at < 0.1
+                        latest = last_frame_start + 1.5 * period if streaming else due
                         if now < earliest:
                             self._stop.wait(earliest - now)
-                        while not self._stop.is_set():
+                        while locked and not self._stop.is_set():
                             rec = receiver.latest()
                             if rec is not None and rec.seq != last_seq:
                                 break
@@ -572,7 +579,12 @@ class Session:
                     latency_ms.append(latency)
                 b = self.clock()
                 # ---- head
-                head_state = head.update(rec.frame if fresh else None, (rec.arrival - self.t0) if fresh else t)
+                if fresh:
+                    head_state = head.update(rec.frame, rec.arrival - self.t0)
+                elif head.t_fit is not None and t - head.t_fit <= tracker_gap_s:
+                    head_state = head.predict(t)      # between two datagrams (display faster than tracker)
+                else:
+                    head_state = head.update(None, t)  # none came: coasting, then lost
                 c = self.clock()
                 # ---- behaviour (window events and commands first)
                 if window is not None:
