@@ -206,6 +206,19 @@ def test_sigterm_and_quit_shut_down_cleanly(tmp_path, mocap_dir):
     json.loads(lines[-1])                         # the last line is whole: the log was closed cleanly
     assert read_log(log, strict=True).frames
 
+    log = tmp_path / "int.jsonl"
+    proc = _spawn(tmp_path, mocap_dir, log)
+    try:
+        _wait_for_rows(log, 1.5)
+        proc.send_signal(signal.SIGINT)           # Ctrl-C
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert json.loads(out)["stop"] == "Ctrl-C"
+    json.loads(log.read_text().splitlines()[-1])
+
     quit_log = tmp_path / "quit.jsonl"
     result = run_session(tmp_path, mocap_dir, "quit", script_text="1.0 quit\n", render=False)
     assert result.stop_reason == "quit" and 1.0 <= result.duration_s < 3.0
