@@ -421,7 +421,7 @@ class Session:
     def _start_inputs(self, restore: list) -> None:
         o = self.options
         self.key_reader = None
-        if o.console and not o.headless:
+        if o.console:
             from .commands import terminal_key_map_from_rig
             from .console import KeyReader
             reader = KeyReader(self.bus, terminal_key_map_from_rig(self.rig))
@@ -510,7 +510,6 @@ class Session:
         cmd_latency: list[int] = []
         counts = {"strikes": 0, "hits": 0, "misses": 0}
         jobs: dict[int, Any] = {}          # strike number -> (frame index of the request, snapshot)
-        pending_hit: dict[int, dict] = {}
         last_seq = -1
         prev_out = None
         failed = [None]                    # the strike whose search failed (it recovers next frame)
@@ -521,7 +520,7 @@ class Session:
         head_state = head.state
         last_error_m = None
         console_due = 0.0
-        is_tty = bool(o.console and not o.headless and self.out is not None and getattr(self.out, "isatty", lambda: False)())
+        is_tty = bool(o.console and self.out is not None and getattr(self.out, "isatty", lambda: False)())
 
         trigger = self.trigger
         trigger_events = trigger_map()
@@ -557,6 +556,11 @@ class Session:
                             if now >= latest:
                                 break
                             receiver.next(timeout=min(latest - now, 0.005))
+                else:   # vsync paces a window; the clock only stops a swap that does not wait from spinning
+                    now = self.clock()
+                    due = due + period if now - due < period else now
+                    if now < due - 0.25 * period:
+                        self._stop.wait(due - 0.25 * period - now)
                 frame_start = self.clock()
                 t = frame_start - self.t0
                 if o.duration_s is not None and t >= o.duration_s:
