@@ -10,7 +10,7 @@ so rows of any actor blend):
    at request time; it cross-fades (``blend_in`` s, smoothstep) from what was playing, which
    keeps playing during the fade, with the last IK correction riding on it so nothing pops;
    ``blend_out`` s before the clip ends it cross-fades to the guard pose (idle), placed on the
-   clip's last root frame. Rows blend field by field: positions and polylines linearly, frames
+   clip's last root frame (or to the idle loop, e.g. :func:`guard_loop`, from its start). Rows blend field by field: positions and polylines linearly, frames
    linearly then re-orthonormalized, unit vectors re-normalized, swivels on the short arc.
 2. **retarget**: the row is decoded onto the current character's lengths
    (:class:`~motion.mirep.PoseDecoder`), with **feet**: the clip's foot contacts (detected once
@@ -28,7 +28,7 @@ so rows of any actor blend):
    hip) rotated by the hybrid CCD, written back into the clavicle, chest, spine and pelvis
    fields; then the limb again. Then **balance**: if the centre of mass leaves a disc of
    ``BALANCE_RADIUS_M`` around the support (pinned feet) the pelvis shifts horizontally back
-   (only if the limb still reaches).
+   at ``BALANCE_SPEED`` at most (only if the limb still reaches), from the next frame's row on.
 5. **character switch**: :meth:`Adapter.switch_character` morphs the decoder's lengths over
    ``morph_time`` s (smoothstep); root displacements are normalized by leg length about the
    strike's anchor, so the fighter neither jumps nor drifts; foot pins scale about the anchor.
@@ -45,7 +45,7 @@ import numpy as np
 
 from . import ik
 from .characters import Character, build_skeleton
-from .mirep import MIClip, PoseDecoder, canonical_targets, decode, layout_of, pack
+from .mirep import MIClip, PoseDecoder, _limb_joints, canonical_targets, decode, layout_of, pack
 from .retarget import detect_contacts
 from .strikes import HIT_POINT, KINDS
 
@@ -61,6 +61,7 @@ APPROACH_MARGIN_S = 0.05     # the cross-fade ends at least this long before the
 CORRECTION_SPEED = 2.5       # m/s: mean speed of the constraint offset d(t) at most
 MORPH_S = 0.4
 FOOT_RELEASE_S = 0.1
+_PIN_TOL2 = 1e-4 ** 2      # a planted ankle this near its pin (squared, m^2) is not re-solved
 SWIVEL_TRUST_SINE = 0.35   # a source limb bent less than this (sine at its root) has a noisy swivel
 FOOT_LOW_M = 0.06          # a contact pins only a foot whose lowest point is this near the floor
 BALANCE_RADIUS_M = 0.12
@@ -78,6 +79,14 @@ _UNITS = [ROW_CLAVICLE, ROW_CLAVICLE + 3, ROW_HAND, ROW_HAND + 3, ROW_FOOT, ROW_
 _PRIMARY = ((0.0, -1.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, 1.0))   # as motion.mirep
 _FALLBACK = ((0.0, 0.0, -1.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0))
 _LIMB_OF_KIND = {"left_punch": 0, "right_punch": 1, "left_kick": 2, "right_kick": 3}
+GUARD_LOOP_OVERLAP_S = 0.25
+"""A looping guard clip's last this many seconds (at most a third of it) continue past its
+period and are cross-faded into its first frames at the wrap (see :func:`guard_loop`)."""
+
+
+def _loop_overlap(n: int, fps: float) -> int:
+    """Frames of a looping clip of ``n`` frames that overlap its start (see :data:`GUARD_LOOP_OVERLAP_S`)."""
+    return max(0, min(int(round(GUARD_LOOP_OVERLAP_S * fps)), (n - 1) // 3))
 
 
 # ----------------------------------------------------------------------------- rows
@@ -277,6 +286,36 @@ def _mids(row):
             _mid(3, row[i + 9], row[i + 10], row[i + 11], row[s + 3]))
 
 
+def _mids_table(rows) -> list:
+    """:func:`_mids` of every row of ``rows`` at once (NumPy: the strike command pays for it,
+    not the frames that play it)."""
+    if len(rows) < 4:
+        return [_mids(row) for row in rows]
+    r = np.asarray(rows, dtype=np.float64)
+    cols = []
+    for k in range(4):
+        i = ROW_LIMB + 3 * k
+        v = r[:, i:i + 3]
+        n = np.sqrt(np.einsum("ij,ij->i", v, v))
+        ok = n > 1e-12
+        u = v / np.where(ok, n, 1.0)[:, None]
+        frames = []
+        for ref in (_PRIMARY[k], _FALLBACK[k]):
+            ref = np.asarray(ref)
+            p = ref[None, :] - (u @ ref)[:, None] * u
+            frames.append((p, np.sqrt(np.einsum("ij,ij->i", p, p))))
+        (p, pn), (pf, pnf) = frames
+        fall = pn < 0.2
+        p = np.where(fall[:, None], pf, p)
+        pn = np.maximum(np.where(fall, pnf, pn), 1e-12)
+        p = p / pn[:, None]
+        q = np.cross(u, p)
+        sw = r[:, ROW_SWIVEL + k]
+        m = np.cos(sw)[:, None] * p + np.sin(sw)[:, None] * q
+        cols.append([tuple(x) if good else None for x, good in zip(m.tolist(), ok.tolist())])
+    return list(zip(*cols))
+
+
 def middle_direction(k: int, n, swivel: float):
     """Unit direction (parent frame) of limb ``k``'s middle joint off its axis, or None."""
     return _mid(k, n[0], n[1], n[2], swivel)
@@ -298,12 +337,12 @@ def _swivel_mid(k, x, y, z, m, default):
     mx, my, mz = m
     d = mx * ux + my * uy + mz * uz
     ex, ey, ez = mx - d * ux, my - d * uy, mz - d * uz
-    if _sqrt(ex * ex + ey * ey + ez * ez) < 1e-6:
+    en = _sqrt(ex * ex + ey * ey + ez * ez)
+    if en < 1e-6:
         return default, _UNK
     px, py, pz, qx, qy, qz = _frame_of(k, ux, uy, uz)
-    t = math.atan2(ex * qx + ey * qy + ez * qz, ex * px + ey * py + ez * pz)
-    c, s = _cos(t), _sin(t)
-    return t, (c * px + s * qx, c * py + s * qy, c * pz + s * qz)
+    # e is perpendicular to the axis: cos(t) p + sin(t) q is e itself, normalized
+    return math.atan2(ex * qx + ey * qy + ez * qz, ex * px + ey * py + ez * pz), (ex / en, ey / en, ez / en)
 
 
 def swivel_towards(k: int, n, m, default: float) -> float:
@@ -350,29 +389,6 @@ def _blend_swivels(out, a, b, w, ma=None, mb=None):
     return mo
 
 
-def _limb_joints(lengths, p0, m, nx, ny, nz, md):
-    """Middle and end joints (world) of a limb with normalized vector ``n`` in parent frame
-    ``m`` rooted at ``p0``, its middle joint off the axis in unit direction ``md`` (as
-    :meth:`motion.mirep.PoseDecoder._limb` with the swivel already turned into ``md``)."""
-    a, b, ab, lo = lengths[0], lengths[1], lengths[2], lengths[3]
-    dx, dy, dz = nx * ab, ny * ab, nz * ab
-    norm = _sqrt(dx * dx + dy * dy + dz * dz)
-    if norm > 1e-12:
-        ux, uy, uz = dx / norm, dy / norm, dz / norm
-    else:
-        ux = uy = uz = 0.0
-    length = lo if norm < lo else (ab if norm > ab else norm)
-    cos_a = (a * a + length * length - b * b) / (2 * a * length)
-    cos_a = -1.0 if cos_a < -1.0 else (1.0 if cos_a > 1.0 else cos_a)
-    ac, asn = a * cos_a, a * _sqrt(1.0 - cos_a * cos_a)
-    ex, ey, ez = ac * ux + asn * md[0], ac * uy + asn * md[1], ac * uz + asn * md[2]
-    ox, oy, oz = p0
-    m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
-    ux, uy, uz = ux * length, uy * length, uz * length
-    return ((ox + m0 * ex + m1 * ey + m2 * ez, oy + m3 * ex + m4 * ey + m5 * ez, oz + m6 * ex + m7 * ey + m8 * ez),
-            (ox + m0 * ux + m1 * uy + m2 * uz, oy + m3 * ux + m4 * uy + m5 * uz, oz + m6 * ux + m7 * uy + m8 * uz))
-
-
 def _bend_sine(a: float, b: float, length: float) -> float:
     """Sine of the angle at the root between a limb's axis and its first segment (0: straight)."""
     if length <= 1e-9:
@@ -404,6 +420,52 @@ def root_axes(m) -> tuple[float, float]:
 def _yaw(fx, fz):
     """Row-major matrix taking local root-frame axes (X left, Y up, Z facing) to world."""
     return (fz, 0.0, fx, 0.0, 1.0, 0.0, -fx, 0.0, fz)
+
+
+# ----------------------------------------------------------------------------- the guard loop
+
+GUARD_SWAY_LEGS = 0.012
+"""Side-to-side weight shift of the guard loop's pelvis (amplitude, leg lengths: about 1 cm)."""
+GUARD_BOB_LEGS = 0.004
+"""Dip of the pelvis as the weight passes over either foot (leg lengths: about 4 mm)."""
+GUARD_BREATH_DEG = 1.5
+"""Chest pitch of a breath (amplitude, degrees)."""
+
+
+def guard_loop(db, seconds: float = 2.0, fps: float = 120.0) -> MIClip:
+    """An idle loop for :class:`Adapter` (its ``guard``): the database's guard pose
+    (:func:`motion.retrieval.guard_pose`, a typical stance of the performers) with a slow weight
+    shift side to side (:data:`GUARD_SWAY_LEGS`), the pelvis dipping a little as the weight
+    passes over each foot (:data:`GUARD_BOB_LEGS`) and a breath of the chest
+    (:data:`GUARD_BREATH_DEG`), one cycle per ``seconds``. Only the pelvis and chest move: the
+    arms keep their guard, and the adapter keeps both feet planted (the legs follow by IK).
+
+    The clip plays ``seconds`` and has :func:`_loop_overlap` frames more, which continue the cycle
+    past the period; the adapter cross-fades them into the first frames at the wrap (here the
+    poses agree, so the loop is seamless; a captured loop would be faded the same way)."""
+    from .retrieval import guard_pose
+
+    base = guard_pose(db)
+    period = max(3, int(round(seconds * fps)))
+    overlap = next(w for w in range(int(round(GUARD_LOOP_OVERLAP_S * fps)), -1, -1)
+                   if _loop_overlap(period + w, fps) == w)
+    n = period + overlap
+    phase = 2.0 * math.pi * np.arange(n) / period
+    pel = np.asarray(base.pelvis[0], dtype=np.float64)
+    side = np.array([pel[0, 0], 0.0, pel[2, 0]])          # the pelvis X axis on the floor
+    side /= max(float(np.linalg.norm(side)), 1e-12)
+    root = np.repeat(np.asarray(base.root[:1], dtype=np.float64), n, axis=0)
+    root += GUARD_SWAY_LEGS * np.sin(phase)[:, None] * side[None, :]
+    root[:, 1] -= GUARD_BOB_LEGS * 0.5 * (1.0 - np.cos(2.0 * phase))
+    a = math.radians(GUARD_BREATH_DEG) * np.sin(phase)
+    c, s_ = np.cos(a), np.sin(a)
+    rx = np.zeros((n, 3, 3))
+    rx[:, 0, 0] = 1.0
+    rx[:, 1, 1], rx[:, 1, 2], rx[:, 2, 1], rx[:, 2, 2] = c, -s_, s_, c
+    chest = np.asarray(base.chest[0], dtype=np.float64)[None] @ rx     # about the chest's own X axis
+    rep = {k: np.repeat(np.asarray(getattr(base, k)[:1]), n, axis=0)
+           for k in ("pelvis", "spine", "neck", "clavicle", "limb_n", "swivel", "hand", "foot", "toe", "head_top")}
+    return MIClip(root=root, chest=chest, fps=fps, **rep)
 
 
 # ----------------------------------------------------------------------------- bodies
@@ -482,7 +544,7 @@ class _Layer:
     the anchor only), pelvis frame ``R @ pelvis``: displacements scale with the character's leg
     length about the anchor, so a morph never moves the fighter as a whole."""
 
-    def __init__(self, rows, fps, start, yaw, anchor_src, anchor_world, contacts, loop=False):
+    def __init__(self, rows, fps, start, yaw, anchor_src, anchor_world, contacts, loop=False, mids=None):
         self.rows, self.fps = rows, fps
         self.frame = float(start)
         self.last = len(rows) - 1
@@ -491,7 +553,11 @@ class _Layer:
         self.anchor_world = anchor_world    # (x, z) metres
         self.contacts = contacts            # list of (left, right) bools per frame
         self.loop = loop
-        self._mids = [None] * len(rows)     # middle-joint directions per row, on demand
+        self._mids = mids if mids is not None else _mids_table(rows)   # middle-joint directions per row
+        # a looping layer of several frames plays frames [0, period) over and over; its last
+        # ``overlap`` frames continue past the period and are cross-faded into its first ones
+        self.overlap = _loop_overlap(len(rows), fps) if loop and len(rows) > 1 else 0
+        self.period = float(len(rows) - self.overlap)
 
     def mids(self, i):
         m = self._mids[i]
@@ -500,7 +566,10 @@ class _Layer:
         return m
 
     def advance(self, dt):
-        self.frame = min(self.frame + dt * self.fps, float(self.last))
+        if self.loop and self.last > 0:
+            self.frame = (self.frame + dt * self.fps) % self.period
+        else:
+            self.frame = min(self.frame + dt * self.fps, float(self.last))
 
     @property
     def time(self):
@@ -515,19 +584,24 @@ class _Layer:
     def sample(self, ls, frame=None):
         return self.sample_mids(ls, frame)[0]
 
+    def _raw(self, f):
+        """The row at (fractional) frame ``f``, unplaced, and its middle-joint directions."""
+        i = int(f)
+        if i >= self.last:
+            return list(self.rows[self.last]), self.mids(self.last)
+        frac = f - i
+        if frac > 1e-9:
+            return _blend(self.rows[i], self.rows[i + 1], frac, self.mids(i), self.mids(i + 1))
+        return list(self.rows[i]), self.mids(i)
+
     def sample_mids(self, ls, frame=None):
         """:meth:`sample` and the row's middle-joint directions (limbs are in their parent frames:
         the placement does not change them)."""
         f = self.frame if frame is None else frame
-        i = int(f)
-        if i >= self.last:
-            row, mids = list(self.rows[self.last]), self.mids(self.last)
-        else:
-            frac = f - i
-            if frac > 1e-9:
-                row, mids = _blend(self.rows[i], self.rows[i + 1], frac, self.mids(i), self.mids(i + 1))
-            else:
-                row, mids = list(self.rows[i]), self.mids(i)
+        row, mids = self._raw(f)
+        if self.overlap and f < self.overlap:     # the wrap: the overlap's end fades into the start
+            a, ma = self._raw(min(f + self.period, float(self.last)))
+            row, mids = _blend(a, row, _smooth(f / self.overlap), ma, mids)
         m = self.yaw
         ax, az = self.anchor_src
         dx, dy, dz = (row[0] - ax) * ls, row[1] * ls, (row[2] - az) * ls
@@ -612,9 +686,11 @@ class _Pin:
 class Adapter:
     """Per-frame strike control for one fighter (see the module docstring).
 
-    ``character``: the fighter's :class:`~motion.characters.Character`; ``guard``: a one-frame
-    clip (e.g. :func:`motion.retrieval.guard_pose`) held when idle, placed with its root at
-    ``origin`` (x, z) facing ``facing`` (x, z) on the floor.
+    ``character``: the fighter's :class:`~motion.characters.Character`; ``guard``: what plays
+    when idle, placed with its root (first frame) at ``origin`` (x, z) facing ``facing`` (x, z)
+    on the floor: a one-frame clip (e.g. :func:`motion.retrieval.guard_pose`) is held; a clip of
+    several frames (e.g. :func:`guard_loop`) loops, its last :func:`_loop_overlap` frames
+    cross-faded into its first at the wrap, with both feet planted throughout.
     """
 
     def __init__(self, character: Character, guard: MIClip, *, origin=(0.0, 0.0), facing=(0.0, 1.0),
@@ -623,7 +699,9 @@ class Adapter:
         self.body = body or Body(character)
         self.blend_in, self.blend_out, self.morph_time = blend_in, blend_out, morph_time
         self.balance = balance
-        self.guard_rows = rows_of(guard.frames(slice(0, 1)))
+        self.guard_rows = rows_of(guard)
+        self.guard_fps = float(guard.fps) if guard.n_frames > 1 else 120.0
+        self._guard_mids = _mids_table(self.guard_rows)
         self.time = 0.0
         self.strike_state: _Strike | None = None
         self.hits: list[HitEvent] = []
@@ -653,8 +731,8 @@ class Adapter:
         g = root_axes(row[3:12])
         # R = yaw(facing) @ yaw(g)^T: the guard's root frame onto the wanted one
         r = ik.mm(_yaw(*facing), _transpose(_yaw(*g)))
-        return _Layer(self.guard_rows, 120.0, 0, r, (row[0], row[2]), tuple(origin),
-                      [(True, True)], loop=True)
+        return _Layer(self.guard_rows, self.guard_fps, 0, r, (row[0], row[2]), tuple(origin),
+                      [(True, True)] * len(self.guard_rows), loop=True, mids=self._guard_mids)
 
     @property
     def idle(self) -> bool:
@@ -799,6 +877,93 @@ class Adapter:
             old[sw], old_m[k] = _swivel_mid(k, old[i], old[i + 1], old[i + 2], m, src[sw])
         return old, old_m
 
+    def _crossfade(self, prev: list, prev_m, src: list, src_m, w: float):
+        """``_blend(*self._carried(prev, prev_m), src, w, ..., src_m)`` without building the
+        carried row: one pass for the linear part, and the carried elbow and knee directions
+        taken straight as the projections :func:`_swivel_mid` would give (their swivel angles are
+        only computed where the blend falls back on them)."""
+        if w <= 0.0 or w >= 1.0:
+            old, old_m = self._carried(prev, prev_m)
+            return _blend(old, src, w, old_m, src_m)
+        u = 1.0 - w
+        off = self._offset
+        out = [u * (x + o) + w * y for x, o, y in zip(prev, off, src)]
+        out[3:12] = _orthonormal(out[3:12])
+        out[12:21] = _orthonormal(out[12:21])
+        for i in _UNITS:
+            x, y, z = out[i], out[i + 1], out[i + 2]
+            n = _sqrt(x * x + y * y + z * z)
+            if n > 1e-9:
+                out[i], out[i + 1], out[i + 2] = x / n, y / n, z / n
+        last = self._last_out
+        body = self._body_now or self.body
+        la, lb = body.limb_a, body.limb_b
+        offm = self._offset_mid
+        pi, atan2 = math.pi, math.atan2
+        mo = [_UNK, _UNK, _UNK, _UNK]
+        for k in range(4):
+            i, s = ROW_LIMB + 3 * k, ROW_SWIVEL + k
+            x, y, z = prev[i], prev[i + 1], prev[i + 2]
+            ox, oy, oz = x + off[i], y + off[i + 1], z + off[i + 2]
+            # the carried row's middle direction (as _carried) and, lazily, its swivel
+            m, dm = prev_m[k], offm[k]
+            if m is _UNK:
+                m = _mid(k, x, y, z, prev[s])
+            old_sw = None
+            if m is None or dm is None:
+                old_sw = prev[s]
+                mak = _mid(k, ox, oy, oz, old_sw)
+            else:
+                mx, my, mz = m[0] + dm[0], m[1] + dm[1], m[2] + dm[2]
+                if last is not None:         # inlined _smooth(_bend_sine(...) / SWIVEL_TRUST_SINE)
+                    a, b = la[k], lb[k]
+                    length = (a + b) * _sqrt(x * x + y * y + z * z)
+                    if length <= 1e-9:
+                        t = 1.0
+                    else:
+                        c = (a * a + length * length - b * b) / (2 * a * length)
+                        t = _sqrt(1.0 - c * c) / SWIVEL_TRUST_SINE if -1.0 < c < 1.0 else 0.0
+                    if t < 1.0:
+                        mp = self._last_mid(k)
+                        if mp is not None:
+                            r = t * t * (3.0 - 2.0 * t) if t > 0.0 else 0.0
+                            q = 1.0 - r
+                            mx, my, mz = r * mx + q * mp[0], r * my + q * mp[1], r * mz + q * mp[2]
+                m = (mx, my, mz)
+                on = _sqrt(ox * ox + oy * oy + oz * oz)
+                mak = None
+                if on > 1e-12:
+                    ux, uy, uz = ox / on, oy / on, oz / on
+                    d = mx * ux + my * uy + mz * uz
+                    ex, ey, ez = mx - d * ux, my - d * uy, mz - d * uz
+                    en = _sqrt(ex * ex + ey * ey + ez * ez)
+                    if en >= 1e-6:
+                        mak = (ex / en, ey / en, ez / en)
+                if mak is None:
+                    old_sw = prev[s]
+                    mak = _mid(k, ox, oy, oz, old_sw)
+            mbk = src_m[k]
+            if mbk is _UNK:
+                mbk = _mid(k, src[i], src[i + 1], src[i + 2], src[s])
+            x, y, z = out[i], out[i + 1], out[i + 2]
+            n = _sqrt(x * x + y * y + z * z)
+            fallback = n <= 1e-12 or mak is None or mbk is None
+            if not fallback:
+                rx, ry, rz, qx, qy, qz = _frame_of(k, x / n, y / n, z / n)
+                xa, ya = mak[0] * rx + mak[1] * ry + mak[2] * rz, mak[0] * qx + mak[1] * qy + mak[2] * qz
+                xb, yb = mbk[0] * rx + mbk[1] * ry + mbk[2] * rz, mbk[0] * qx + mbk[1] * qy + mbk[2] * qz
+                fallback = xa * xa + ya * ya < 1e-8 or xb * xb + yb * yb < 1e-8
+            if fallback:
+                if old_sw is None:
+                    old_sw = _swivel_mid(k, ox, oy, oz, m, prev[s])[0]
+                out[s] = old_sw + w * ((src[s] - old_sw + pi) % _TWO_PI - pi)
+                continue
+            ta = atan2(ya, xa)
+            t = out[s] = ta + w * ((atan2(yb, xb) - ta + pi) % _TWO_PI - pi)
+            c, sn = _cos(t), _sin(t)
+            mo[k] = (c * rx + sn * qx, c * ry + sn * qy, c * rz + sn * qz)
+        return out, mo
+
     def _current_body(self) -> Body:
         if self._morph is None:
             return self.body
@@ -848,8 +1013,7 @@ class Adapter:
         # 1. sample and blend
         src, src_m = layer.sample_mids(ls)
         if self._prev is not None and self._fade < 1.0:
-            old, old_m = self._carried(*self._prev.sample_mids(ls))
-            row, row_m = _blend(old, src, _smooth(self._fade), old_m, src_m)
+            row, row_m = self._crossfade(*self._prev.sample_mids(ls), src, src_m, _smooth(self._fade))
         else:
             self._prev = None
             row, row_m = src, src_m
@@ -861,7 +1025,7 @@ class Adapter:
         row = list(row)
         self._rm = list(row_m)           # middle directions of ``row`` as the IK changes it
         dec = body.decoder
-        pos = dec.positions_from_row(row, CHAIN_VERTICES, CHAIN_VERTICES)
+        pos = dec.positions_from_row(row, CHAIN_VERTICES, CHAIN_VERTICES, self._rm)
 
         # 2. feet: pins and pelvis drop
         pins = self._update_pins(body, pos, layer, dt, st)
@@ -1026,19 +1190,29 @@ class Adapter:
         return d
 
     def _apply_limb(self, body: Body, row, pos, limb: int, n) -> dict:
-        """Write limb ``limb``'s normalized vector ``n`` into ``row`` and move its joints in ``pos``."""
+        """Write limb ``limb``'s normalized vector ``n`` into ``row`` and move its joints in ``pos``
+        (in place; returned for convenience)."""
         i = ROW_LIMB + 3 * limb
         sw = ROW_SWIVEL + limb
         x, y, z = row[i], row[i + 1], row[i + 2]
-        m = _mid_of(self._rm, limb, row)
-        if self._last_out is not None and m is not None:
+        m = self._rm[limb]
+        if m is _UNK:
+            m = _mid(limb, x, y, z, row[sw])
+        if m is not None and self._last_out is not None:
             # the elbow or knee plane of a (nearly) straight source limb is noise that a bent
             # adapted limb would show as a flip: lean on the last output's plane instead
+            # (inlined _smooth(_bend_sine(...) / SWIVEL_TRUST_SINE))
             a, b = body.limb_a[limb], body.limb_b[limb]
-            r = _smooth(_bend_sine(a, b, (a + b) * _sqrt(x * x + y * y + z * z)) / SWIVEL_TRUST_SINE)
-            if r < 1.0:
+            length = (a + b) * _sqrt(x * x + y * y + z * z)
+            if length <= 1e-9:
+                t = 1.0
+            else:
+                c = (a * a + length * length - b * b) / (2 * a * length)
+                t = _sqrt(1.0 - c * c) / SWIVEL_TRUST_SINE if -1.0 < c < 1.0 else 0.0
+            if t < 1.0:
                 mp = self._last_mid(limb)
                 if mp is not None:
+                    r = t * t * (3.0 - 2.0 * t) if t > 0.0 else 0.0
                     q = 1.0 - r
                     m = (r * m[0] + q * mp[0], r * m[1] + q * mp[1], r * m[2] + q * mp[2])
         nx, ny, nz = n
@@ -1054,7 +1228,6 @@ class Adapter:
             mid, end = _limb_joints(body.decoder.limbs[limb], pos[j0], frame, nx, ny, nz, md)
         old = pos[j2]
         dx, dy, dz = end[0] - old[0], end[1] - old[1], end[2] - old[2]
-        pos = dict(pos)
         pos[j1], pos[j2] = mid, end
         q = pos[j3]
         pos[j3] = (q[0] + dx, q[1] + dy, q[2] + dz)
@@ -1088,7 +1261,7 @@ class Adapter:
         ankles = {k: pos[p[f"{x}_ankle"]] for k, x in ((2, "left"), (3, "right")) if k != limb}
         if used:
             self._write_groups(body, row, groups, carried["root"], limb)
-            pos = body.decoder.positions_from_row(row, CHAIN_VERTICES, CHAIN_VERTICES)
+            pos = body.decoder.positions_from_row(row, CHAIN_VERTICES, CHAIN_VERTICES, self._rm)
             if "pelvis" in used:     # the lean is of the body above the legs: feet stay put
                 for k, ankle in ankles.items():
                     n2, _, _ = ik.limb_reach(pos[p[("left_hip", "right_hip")[k - 2]]], tuple(row[3:12]), ankle,
@@ -1158,10 +1331,12 @@ class Adapter:
             row[i:i + 3] = ik.mtv(fc2, world)
 
     def _balance(self, body: Body, row, pos, st, target, pins, reached):
-        """The balance step. The pose arrives already carrying the last frame's shift (see
-        :meth:`step`: so that pins and the pelvis drop see the feet where they will be drawn);
-        the shift's goal is taken on the unshifted pose, as an absolute shift, and the pose
-        moves by the change of the shift only."""
+        """The balance step. The pose arrives carrying the shift so far (see :meth:`step`: added
+        to the row before decoding, so that pins and the pelvis drop see the feet where they
+        will be drawn); the shift's goal is taken on the unshifted pose, as an absolute shift,
+        and the shift moves towards it at a bounded speed. The change takes effect from the next
+        frame on (it rides on that frame's row for free; a lag of one frame of a few mm/frame),
+        and waits when it would cost a strike its reach."""
         supports = [pin.point for pin in pins.values() if not pin.free]
         bx, bz = self._shift
         cx, cy, cz = ik.center_of_mass(pos, body.mass)
@@ -1174,23 +1349,15 @@ class Adapter:
             ex, ez = ex * step / e, ez * step / e
         if ex == 0.0 and ez == 0.0:
             return pos, reached
-        ls = body.leg_scale
-        if st is None:
-            self._shift = (bx + ex, bz + ez)
-            row[0] += ex / ls
-            row[2] += ez / ls
-            return {j: (q[0] + ex, q[1], q[2] + ez) for j, q in pos.items()}, reached
-        limb = st.limb
-        r = pos[body.limb_roots[limb]]
-        n, ok, _ = ik.limb_reach((r[0] + ex, r[1], r[2] + ez), self._limb_frame(row, limb), target,
-                                 body.limb_a[limb], body.limb_b[limb])
-        if reached and not ok:      # balance must not cost the hit: the shift waits
-            return pos, reached
+        if st is not None and reached:
+            limb = st.limb
+            r = pos[body.limb_roots[limb]]
+            _, ok, _ = ik.limb_reach((r[0] + ex, r[1], r[2] + ez), self._limb_frame(row, limb), target,
+                                     body.limb_a[limb], body.limb_b[limb])
+            if not ok:      # balance must not cost the hit: the shift waits
+                return pos, reached
         self._shift = (bx + ex, bz + ez)
-        row[0] += ex / ls
-        row[2] += ez / ls
-        moved = {j: (q[0] + ex, q[1], q[2] + ez) for j, q in pos.items()}
-        return self._apply_limb(body, row, moved, limb, n), ok
+        return pos, reached
 
     def _solve_leg(self, body: Body, row, pos, side: int, pin: _Pin):
         limb = 2 + side
@@ -1200,7 +1367,7 @@ class Adapter:
             u = _smooth(1.0 - pin.release / FOOT_RELEASE_S)
             gx, gy, gz = gx + u * (ankle[0] - gx), gy + u * (ankle[1] - gy), gz + u * (ankle[2] - gz)
         dx, dy, dz = gx - ankle[0], gy - ankle[1], gz - ankle[2]
-        if dx * dx + dy * dy + dz * dz < 1e-14:
+        if dx * dx + dy * dy + dz * dz < _PIN_TOL2:     # already on its pin (0.1 mm)
             return pos
         n, _, _ = ik.limb_reach(pos[body.limb_roots[limb]], row[3:12], (gx, gy, gz), body.limb_a[limb], body.limb_b[limb])
         return self._apply_limb(body, row, pos, limb, n)
@@ -1210,6 +1377,6 @@ def _transpose(m):
     return (m[0], m[3], m[6], m[1], m[4], m[7], m[2], m[5], m[8])
 
 
-__all__ = ["Adapter", "Body", "Pose", "HitEvent", "blend_rows", "rows_of", "unpack", "resample_chain",
+__all__ = ["Adapter", "Body", "Pose", "HitEvent", "guard_loop", "blend_rows", "rows_of", "unpack", "resample_chain",
            "root_axes", "CHAIN_VERTICES", "ROW_LENGTH", "BLEND_IN_S", "BLEND_OUT_S", "RECOVERY_S", "MORPH_S",
            "BALANCE_RADIUS_M", "GROUP_LIMITS_DEG"]

@@ -108,7 +108,10 @@ def limb_reach(p0, frame, target, a: float, b: float):
     on the target; ``miss`` the distance left (m, 0 when reached). A target nearer than
     ``|a - b|`` (the folded limb) is reached as near as the limb can fold.
     """
-    dx, dy, dz = mtv(frame, sub(target, p0))
+    x, y, z = target[0] - p0[0], target[1] - p0[1], target[2] - p0[2]
+    dx = frame[0] * x + frame[3] * y + frame[6] * z        # frame^T (target - p0)
+    dy = frame[1] * x + frame[4] * y + frame[7] * z
+    dz = frame[2] * x + frame[5] * y + frame[8] * z
     total = a + b
     dist = math.sqrt(dx * dx + dy * dy + dz * dz)
     reach = REACH * total

@@ -714,6 +714,94 @@ def _walk(start, m, row, first, count, scale, lengths):
     return out
 
 
+def _walk3(start, m, row, first, scale, lengths):
+    """:func:`_walk` for a 3-vertex curve (two segments), unrolled: the same arithmetic in the
+    same order, so the same floats (the adapter re-samples every chain to 3 vertices)."""
+    m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
+    sx, sy, sz = start
+    x, y, z = row[first + 3] * scale, row[first + 4] * scale, row[first + 5] * scale
+    bx = sx + m0 * x + m1 * y + m2 * z
+    by = sy + m3 * x + m4 * y + m5 * z
+    bz = sz + m6 * x + m7 * y + m8 * z
+    ax0, ay0, az0 = sx, sy, sz
+    dx0, dy0, dz0 = bx - ax0, by - ay0, bz - az0
+    aa0 = dx0 * dx0 + dy0 * dy0 + dz0 * dz0
+    x, y, z = row[first + 6] * scale, row[first + 7] * scale, row[first + 8] * scale
+    ax1, ay1, az1 = bx, by, bz
+    bx = sx + m0 * x + m1 * y + m2 * z
+    by = sy + m3 * x + m4 * y + m5 * z
+    bz = sz + m6 * x + m7 * y + m8 * z
+    dx1, dy1, dz1 = bx - ax1, by - ay1, bz - az1
+    aa1 = dx1 * dx1 + dy1 * dy1 + dz1 * dz1
+    out = [start]
+    cx, cy, cz = start
+    seg, t_at = 0, 0.0
+    for length in lengths:
+        if length <= 0.0:
+            out.append((cx, cy, cz))
+            continue
+        ll = length * length
+        found = False
+        if seg == 0 and aa0 > 0.0:
+            fx, fy, fz = ax0 - cx, ay0 - cy, az0 - cz
+            bb = 2.0 * (fx * dx0 + fy * dy0 + fz * dz0)
+            disc = bb * bb - 4.0 * aa0 * (fx * fx + fy * fy + fz * fz - ll)
+            if disc >= 0.0:
+                t = (-bb + _sqrt(disc)) / (2.0 * aa0)
+                if t_at - 1e-12 <= t <= 1.0 + 1e-9:
+                    if t > 1.0:
+                        t = 1.0
+                    elif t < 0.0:
+                        t = 0.0
+                    cx, cy, cz = ax0 + t * dx0, ay0 + t * dy0, az0 + t * dz0
+                    t_at = t
+                    found = True
+        if not found and aa1 > 0.0:
+            fx, fy, fz = ax1 - cx, ay1 - cy, az1 - cz
+            bb = 2.0 * (fx * dx1 + fy * dy1 + fz * dz1)
+            disc = bb * bb - 4.0 * aa1 * (fx * fx + fy * fy + fz * fz - ll)
+            if disc >= 0.0:
+                t = (-bb + _sqrt(disc)) / (2.0 * aa1)
+                if (t_at - 1e-12 if seg == 1 else 0.0) <= t <= 1.0 + 1e-9:
+                    if t > 1.0:
+                        t = 1.0
+                    elif t < 0.0:
+                        t = 0.0
+                    cx, cy, cz = ax1 + t * dx1, ay1 + t * dy1, az1 + t * dz1
+                    seg, t_at = 1, t
+                    found = True
+        if not found:
+            norm = _sqrt(aa1) if aa1 > 1e-24 else 1e-12
+            cx, cy, cz = cx + dx1 / norm * length, cy + dy1 / norm * length, cz + dz1 / norm * length
+            seg, t_at = 1, 1.0
+        out.append((cx, cy, cz))
+    return out
+
+
+def _limb_joints(lengths, p0, m, nx, ny, nz, md):
+    """Middle and end joints (world) of a limb with normalized vector ``n`` in parent frame
+    ``m`` rooted at ``p0``, its middle joint off the axis in unit direction ``md`` (parent frame):
+    :meth:`PoseDecoder._limb` with the swivel already turned into that direction.
+    ``lengths``: an entry of :attr:`PoseDecoder.limbs`."""
+    a, b, ab, lo = lengths[0], lengths[1], lengths[2], lengths[3]
+    dx, dy, dz = nx * ab, ny * ab, nz * ab
+    norm = _sqrt(dx * dx + dy * dy + dz * dz)
+    if norm > 1e-12:
+        ux, uy, uz = dx / norm, dy / norm, dz / norm
+    else:
+        ux = uy = uz = 0.0
+    length = lo if norm < lo else (ab if norm > ab else norm)
+    cos_a = (a * a + length * length - b * b) / (2 * a * length)
+    cos_a = -1.0 if cos_a < -1.0 else (1.0 if cos_a > 1.0 else cos_a)
+    ac, asn = a * cos_a, a * _sqrt(1.0 - cos_a * cos_a)
+    ex, ey, ez = ac * ux + asn * md[0], ac * uy + asn * md[1], ac * uz + asn * md[2]
+    ox, oy, oz = p0
+    m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
+    ux, uy, uz = ux * length, uy * length, uz * length
+    return ((ox + m0 * ex + m1 * ey + m2 * ez, oy + m3 * ex + m4 * ey + m5 * ez, oz + m6 * ex + m7 * ey + m8 * ez),
+            (ox + m0 * ux + m1 * uy + m2 * uz, oy + m3 * ux + m4 * uy + m5 * uz, oz + m6 * ux + m7 * uy + m8 * uz))
+
+
 class PoseDecoder:
     """Decode single poses onto one skeleton in plain floats, for the per-frame path.
 
@@ -797,8 +885,12 @@ class PoseDecoder:
         """Canonical joint index -> world position (m) for one frame of ``clip``."""
         return self.positions_from_row(self.row(clip, frame), clip.spine.shape[1], clip.neck.shape[1])
 
-    def positions_from_row(self, r: list[float], n_spine: int, n_neck: int) -> dict[int, tuple]:
-        """Canonical joint index -> world position (m) from one packed frame ``r`` (see :func:`pack`)."""
+    def positions_from_row(self, r: list[float], n_spine: int, n_neck: int, mids=None) -> dict[int, tuple]:
+        """Canonical joint index -> world position (m) from one packed frame ``r`` (see :func:`pack`).
+
+        ``mids``: optionally, per limb (left arm, right arm, left leg, right leg), the unit
+        direction (parent frame) of the middle joint off the limb's axis that the row's swivel
+        gives, when the caller has it (a 3-tuple; anything else: computed from the swivel)."""
         ls = self.leg_scale
         root = (r[0] * ls, r[1] * ls, r[2] * ls)
         fp = r[3:12]
@@ -807,11 +899,17 @@ class PoseDecoder:
         c0, c1, c2, c3, c4, c5, c6, c7, c8 = fc
         i = 21
         out = {self.pelvis: root}
-        spine = _walk(_add(root, fp, *self.spine_base), fp, r, i, n_spine, self.spine_length, self.spine_lengths)
+        if n_spine == 3:
+            spine = _walk3(_add(root, fp, *self.spine_base), fp, r, i, self.spine_length, self.spine_lengths)
+        else:
+            spine = _walk(_add(root, fp, *self.spine_base), fp, r, i, n_spine, self.spine_length, self.spine_lengths)
         i += 3 * n_spine
         out.update(zip(self.spine_joints, spine))
         chest = spine[-1]
-        neck = _walk(_add(chest, fc, *self.neck_base), fc, r, i, n_neck, self.neck_length, self.neck_lengths)
+        if n_neck == 3:
+            neck = _walk3(_add(chest, fc, *self.neck_base), fc, r, i, self.neck_length, self.neck_lengths)
+        else:
+            neck = _walk(_add(chest, fc, *self.neck_base), fc, r, i, n_neck, self.neck_length, self.neck_lengths)
         i += 3 * n_neck
         out.update(zip(self.neck_joints, neck))
         if self.head_top_joint >= 0:
@@ -828,9 +926,21 @@ class PoseDecoder:
             shoulder = (start[0] + c0 * x + c1 * y + c2 * z, start[1] + c3 * x + c4 * y + c5 * z,
                         start[2] + c6 * x + c7 * y + c8 * z)
             arm, leg = i + 6 + 3 * s, i + 12 + 3 * s
-            elbow, wrist = limb(s, shoulder, fc, r[arm], r[arm + 1], r[arm + 2], r[i + 18 + s])
             hip = (rx + p0 * hx + p1 * hy + p2 * hz, ry + p3 * hx + p4 * hy + p5 * hz, rz + p6 * hx + p7 * hy + p8 * hz)
-            knee, ankle = limb(2 + s, hip, fp, r[leg], r[leg + 1], r[leg + 2], r[i + 20 + s])
+            if mids is None:
+                elbow, wrist = limb(s, shoulder, fc, r[arm], r[arm + 1], r[arm + 2], r[i + 18 + s])
+                knee, ankle = limb(2 + s, hip, fp, r[leg], r[leg + 1], r[leg + 2], r[i + 20 + s])
+            else:
+                md = mids[s]
+                if type(md) is tuple:
+                    elbow, wrist = _limb_joints(self.limbs[s], shoulder, fc, r[arm], r[arm + 1], r[arm + 2], md)
+                else:
+                    elbow, wrist = limb(s, shoulder, fc, r[arm], r[arm + 1], r[arm + 2], r[i + 18 + s])
+                md = mids[2 + s]
+                if type(md) is tuple:
+                    knee, ankle = _limb_joints(self.limbs[2 + s], hip, fp, r[leg], r[leg + 1], r[leg + 2], md)
+                else:
+                    knee, ankle = limb(2 + s, hip, fp, r[leg], r[leg + 1], r[leg + 2], r[i + 20 + s])
             h = i + 22 + 3 * s
             x, y, z = r[h] * hand_len, r[h + 1] * hand_len, r[h + 2] * hand_len
             out[j_hand] = (wrist[0] + c0 * x + c1 * y + c2 * z, wrist[1] + c3 * x + c4 * y + c5 * z,

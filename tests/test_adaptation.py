@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from calibration.library import CHARACTERS_FILE
-from motion.adaptation import Adapter
+from motion.adaptation import Adapter, guard_loop
 from motion.characters import load_characters
 from motion.dbcache import open_database
 from motion.retrieval import Request, Retriever, guard_pose
@@ -271,3 +271,62 @@ def test_planted_feet_do_not_slide(world):
         still = speed < 1e-4
         slides.append(float(speed[still].sum()) if still.any() else 0.0)
     assert max(slides) < 0.01
+
+
+# The guard loop sways the pelvis about 1 cm and breathes over 2 s: its joints move well under
+# 1 mm per frame; the balance settling of the first frames moves them at most BALANCE_SPEED
+# (0.4 m/s: 3.3 mm per frame). Bound: 5 mm per frame, wraps included.
+IDLE_STEP_BOUND_M = 0.005
+
+
+@pytest.fixture(scope="module")
+def loop(world):
+    return guard_loop(world[0], seconds=2.0)
+
+
+def test_guard_loop_is_continuous_with_planted_feet_over_5_s_of_idle(world, loop):
+    _, chars, _, _ = world
+    assert loop.n_frames > int(2.0 / DT)         # the period and the overlap faded at the wrap
+    ad = Adapter(chars["man"], loop)
+    poses, held = [], []
+    for _ in range(int(round(5.0 / DT))):        # 2.5 loops: two wraps
+        poses.append(ad.step(DT))
+        held.append({side: pin.point for side, pin in ad._pins.items() if not pin.free})
+        assert ad.idle
+    assert _max_step(poses) < IDLE_STEP_BOUND_M
+    p = ad.body.points
+    a = np.stack([q.array() for q in poses])
+    for side, name in ((0, "left"), (1, "right")):
+        assert all(side in h for h in held)       # planted throughout
+        ankle = a[:, p[f"{name}_ankle"]]
+        assert float(np.linalg.norm(ankle - ankle[0], axis=-1).max()) < 0.01
+        assert max(math.dist(q.positions[p[f"{name}_ankle"]], h[side]) for q, h in zip(poses, held)) < 0.01
+    head = a[:, p["head"]]
+    assert float(np.linalg.norm(head - head[0], axis=-1).max()) > 0.005     # it does move
+    assert all(np.isfinite(q.array()).all() for q in poses)
+
+
+def test_one_frame_guard_is_still_held(world):
+    _, chars, _, guard = world
+    ad = Adapter(chars["man"], guard)
+    poses = [ad.step(DT) for _ in range(240)]
+    late = np.stack([q.array() for q in poses[120:]])
+    assert float(np.abs(late - late[0]).max()) < 1e-9        # settled and still
+
+
+@pytest.mark.parametrize("kind,idle_s", [("right_punch", 0.7), ("left_kick", 1.9), ("left_punch", 3.1)])
+def test_strike_started_mid_loop_hits_within_1cm(world, loop, kind, idle_s):
+    db, chars, retriever, _ = world
+    ad = Adapter(chars["man"], loop)
+    for _ in range(int(round(idle_s / DT))):
+        ad.step(DT)
+    sel = retriever.search(ad.current_pose(), chars["man"], Request.make(LIMB[kind], CONTINUITY_TARGETS[kind]))
+    ad.strike_selection(sel, db)
+    poses = []
+    while (ad.strike_state is not None or ad._prev is not None) and len(poses) < 1500:
+        poses.append(ad.step(DT))
+    assert len(ad.hits) == 1 and ad.hits[0].error < 0.01
+    assert _max_step(poses) < STEP_BOUND_M
+    for _ in range(240):                         # back in the loop afterwards
+        poses.append(ad.step(DT))
+    assert ad.idle and ad.layer.overlap > 0

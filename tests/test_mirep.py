@@ -145,3 +145,23 @@ def test_representation_is_invariant_to_where_the_actor_stands(mocap_dir):
     other = encode(turned, layout)
     for field in ("chest", "spine", "neck", "clavicle", "limb_n", "swivel", "hand", "foot"):
         np.testing.assert_allclose(getattr(other, field), getattr(clip, field), atol=1e-9, err_msg=field)
+
+
+def test_pose_decoder_three_vertex_chains_and_given_mids_agree_with_the_clip_decoder(mocap_dir):
+    """The per-frame path's shortcuts: chains of 3 vertices (the unrolled walk) and middle-joint
+    directions handed in by the caller instead of the swivels give the same positions."""
+    from motion.adaptation import CHAIN_VERTICES, _mids, resample_chain, rows_of, unpack
+
+    motion = load_motion(mocap_dir / "cmu-mocap/bvh/135_07.bvh")
+    layout = layout_of(motion.skeleton)
+    clip = encode(motion, layout)
+    rows = rows_of(clip)
+    three = unpack(rows, clip.fps)
+    assert three.spine.shape[1] == CHAIN_VERTICES == resample_chain(clip.spine[:1]).shape[1]
+    decoded = decode(layout, three, rotations=False)
+    pose = PoseDecoder(layout)
+    for frame in range(0, len(rows), 97):
+        for mids in (None, _mids(rows[frame])):
+            positions = pose.positions_from_row(rows[frame], CHAIN_VERTICES, CHAIN_VERTICES, mids)
+            for joint, p in positions.items():
+                np.testing.assert_allclose(p, decoded.positions[frame, joint], atol=1e-9)
