@@ -23,7 +23,6 @@ listed; the last one then says how many were left out.
 from __future__ import annotations
 
 import re
-from itertools import repeat
 from operator import itemgetter
 
 from .frame import (Body, CameraStatus, Finger, Flystick, FlystickV1, Frame, Hand, Human,
@@ -644,9 +643,15 @@ _FAST = {
 # CR, LF and any odd byte remain) is the cache key of a layout. Cutting the datagram at every
 # blank, bracket, CR and LF (one translate, one split) gives one piece per gap of the skeleton,
 # and a canonical skeleton says which gaps hold a value and which are empty. Exactly those
-# must be empty (one count of empty pieces; a value where a gap must be empty, e.g.
-# ``[1 ]7[``, leaves a value gap empty, which no reader accepts). The layout then gives the
-# index of every value; one ``map(float, ...)`` converts the whole datagram.
+# must be empty (a value where a gap must be empty, e.g. ``[1 ]7[``, leaves a value gap empty,
+# which no reader accepts). The layout then gives the index of every value. Per layout and
+# set of identifiers (a "program") there is a reader: at first getters and loops, and once the
+# program has read a few datagrams, generated code: one function, every piece index a
+# constant, that checks the identifiers, counts and empty pieces in one tuple comparison,
+# converts each value into a local and builds the Frame in one expression. The reader that
+# last served a skeleton is remembered (:data:`_readers`), so a datagram like the previous
+# one costs two translates, one split and that one call; when the reader declines (other
+# identifiers, a bad value) the datagram is looked at again from its layout.
 
 _TO_CUT = bytes.maketrans(b" []\r\n", b"]]]]]")
 #: The ASCII token characters. '_' (rejected by the protocol) is not one: it stays in the
@@ -661,6 +666,7 @@ _MAX_LAYOUTS = 256
 _MAX_CACHED_SKELETON = 4096
 _MAX_PROGRAMS = 16
 _layouts: dict = {}
+_readers: dict = {}  # skeleton -> the reader of the program that last read it
 _TRAILING_BLANK = object()  # the "layout" of a skeleton with DTrack1's "] " line ends
 
 
@@ -732,7 +738,8 @@ def _getter(positions: list):
 class _Layout:
     """What a canonical skeleton fixes: per line (index of its first value, number of header
     values, block sizes), values counted from 0 over the datagram; ``pos[k]``: the piece
-    holding value k; ``empty``: the pieces that must be empty."""
+    holding value k; ``empty``: the pieces that must be empty; ``programs``: identifiers ->
+    reader (see :func:`_program`)."""
 
     __slots__ = ("lines", "pos", "empty", "idents", "programs")
 
@@ -786,10 +793,35 @@ def _layout(sk: bytes):
     return _Layout(tuple(lines), pos, [g for g in range(len(sk) + 1) if g not in taken])
 
 
-def _program(layout: _Layout, idents: tuple):
-    """How to read a datagram of ``layout`` with these identifiers, or None (not supported):
-    (getter of the counts and the must-be-empty pieces, what they must be, header-integer getter, record-integer getter, float
-    getter, (floats, integers) -> Frame)."""
+def _program(layout: _Layout, idents: tuple, sk: bytes):
+    """How to read a datagram of ``layout`` (skeleton ``sk``) with these identifiers: a reader,
+    pieces -> Frame, or None when the pieces do not qualify (wrong identifiers or counts, a
+    value where none may be, a bad number ...); or None when the layout is not supported."""
+    spec = _program_spec(layout, idents)
+    if spec is None:
+        return None
+    looping = _looping_reader(*spec)
+    if sum(step[4] for step in spec[-1]) > _MAX_GENERATED_RECORDS:
+        return looping
+    reads = [0]
+
+    def read(p):  # the looping reader until the program has proved common, then generated code
+        frame = looping(p)
+        if frame is not None:
+            reads[0] += 1
+            if reads[0] == _GENERATE_AFTER:
+                fast = _generated_reader(*spec)
+                if layout.programs.get(idents) is read:
+                    layout.programs[idents] = fast
+                if _readers.get(sk) is read:
+                    _readers[sk] = fast
+        return frame
+    return read
+
+
+def _program_spec(layout: _Layout, idents: tuple):
+    """What both readers of a program are made from (see :func:`_generated_reader`), or None
+    when the layout with these identifiers is not supported."""
     if len(set(idents)) != len(idents):
         return None
     pos = layout.pos
@@ -831,13 +863,11 @@ def _program(layout: _Layout, idents: tuple):
             for r in range(n):
                 for c in range(stride):
                     (rints if c in int_cols else floats).append(pos[first + r * stride + c])
-    for step in record_steps:  # the record integers follow the header integers
-        step[3] += len(hints)
-    # one look checks the counts and the pieces that must be empty
-    fixed = counts + layout.empty
-    return (_getter(fixed), tuple(expected) + (b"",) * len(layout.empty), _getter(hints),
-            _getter(rints), _getter(floats),
-            _frame_builder(int_fields, float_fields, ts2_fields, list(map(tuple, record_steps))))
+    # one look checks the identifiers, the counts and the pieces that must be empty
+    fixed = [pos[line[0]] for line in layout.lines] + counts + layout.empty
+    want = tuple(idents) + tuple(expected) + (b"",) * len(layout.empty)
+    return (fixed, want, hints, rints, floats, int_fields, float_fields, ts2_fields,
+            tuple(map(tuple, record_steps)))
 
 
 #: builder -> (record type, its values: ("i", integer offset) | ("f", float offset) |
@@ -851,45 +881,114 @@ _SHAPES = {
     _b_6dmtr: (Reference, (("i", 0), ("f", 0), ("s", 1, 4), ("s", 4, 13)), 1, 13),
 }
 _MAX_GENERATED_RECORDS = 64
+#: A program's reader is generated code only after this many datagrams read the looping way:
+#: generating takes about 1 ms per 40 values on the bench machine (once per program), which
+#: layouts seen once or twice (a marker count that comes and goes) are spared.
+_GENERATE_AFTER = 3
 
 
-def _frame_builder(int_fields, float_fields, ts2_fields, record_steps):
-    """(floats, integers) -> Frame for one program. Up to :data:`_MAX_GENERATED_RECORDS`
-    records it is generated code, one tuple display with every index a constant (no loops, no
-    calls but the records'); above that, loops over the generic builders."""
-    if sum(step[4] for step in record_steps) > _MAX_GENERATED_RECORDS:
-        def build(fl, iv):
-            vals = _FRAME_TEMPLATE.copy()
-            for index, i in int_fields:
-                vals[index] = iv[i]
-            for index, i in float_fields:
-                vals[index] = fl[i]
-            for index, i in ts2_fields:
-                vals[index] = _tuple_new(Ts2, iv[i:i + 3])
-            for index, make, fo, io, n in record_steps:
-                vals[index] = make(fl, iv, fo, io, n)
-            return _tuple_new(Frame, vals)
-        return build
+def _generated_reader(fixed, want, hints, rints, floats, int_fields, float_fields, ts2_fields,
+                      record_steps):
+    """The reader of one program as generated code: every piece index a constant, the checks
+    in a row, every value in a local, the Frame built in one tuple display (no loops, no calls
+    but the conversions and the records'). ``fixed``: the pieces that must equal ``want`` (the
+    identifiers, the counts, the empty pieces); ``hints``, ``rints``, ``floats``: the pieces of
+    the header integers, the record integers and the floats; ``int_fields``, ``float_fields``,
+    ``ts2_fields``: (Frame field index, first value); ``record_steps``: (Frame field index,
+    record builder, first float, first record integer, number of records)."""
+    names = {"_new": _tuple_new, "_Frame": Frame, "_Ts2": Ts2, "_want": want, "_float": float,
+             "_S": _SMALL_INTS, "_plain_ints": _plain_ints}
+    src = ["def read(p):",
+           "    if (" + "".join(f"p[{i}], " for i in fixed) + ") != _want:",
+           "        return None"]
+    for k, i in enumerate(hints):  # frame counters, calibrated counts: plain decimals
+        src += [f"    i{k} = p[{i}]",
+                f"    if not i{k}.isdigit() or len(i{k}) > {_MAX_DIGITS}:",
+                "        return None",
+                f"    i{k} = int(i{k})"]
+    if floats:  # a NaN or infinity (or an overflowing sum) goes the careful way
+        src.append("    try:")
+        src += [f"        f{k} = _float(p[{i}])" for k, i in enumerate(floats)]
+        src += ["    except ValueError:",
+                "        return None"]
+        terms = [f"f{k}" for k in range(len(floats))]  # chained adds: no tuple, no call
+        chunks = ["(" + " + ".join(terms[c:c + 16]) + ")" for c in range(0, len(terms), 16)]
+        src += [f"    t = {' + '.join(chunks)}",
+                "    if t - t != 0.0:",
+                "        return None"]
+    if rints:  # ids and the like: usually small
+        targets = "".join(f"r{k}, " for k in range(len(rints)))
+        src += ["    try:",
+                f"        {targets}= " + "".join(f"_S[p[{i}]], " for i in rints),
+                "    except KeyError:",
+                "        r = _plain_ints((" + "".join(f"p[{i}], " for i in rints) + "))",
+                "        if r is None:",
+                "            return None",
+                f"        {targets}= r"]
     vals = [repr(v) for v in _FRAME_TEMPLATE]
     for index, i in int_fields:
-        vals[index] = f"iv[{i}]"
+        vals[index] = f"i{i}"
     for index, i in float_fields:
-        vals[index] = f"fl[{i}]"
+        vals[index] = f"f{i}"
     for index, i in ts2_fields:
-        vals[index] = f"_new(_Ts2, iv[{i}:{i + 3}])"
-    names = {"_new": _tuple_new, "_Frame": Frame, "_Ts2": Ts2}
+        vals[index] = f"_new(_Ts2, (i{i}, i{i + 1}, i{i + 2}))"
     for index, make, fo, io, n in record_steps:
         cls, values, ni, nf = _SHAPES[make]
         names["_" + cls.__name__] = cls
         records = []
-        for r in range(n):
-            i, j = io + r * ni, fo + r * nf
-            parts = [f"iv[{i + v[1]}]" if v[0] == "i" else f"fl[{j + v[1]}]" if v[0] == "f"
-                     else f"fl[{j + v[1]}:{j + v[2]}]" for v in values]
+        for k in range(n):
+            i, j = io + k * ni, fo + k * nf
+            parts = [f"r{i + v[1]}" if v[0] == "i" else f"f{j + v[1]}" if v[0] == "f"
+                     else "(" + "".join(f"f{m}, " for m in range(j + v[1], j + v[2])) + ")"
+                     for v in values]
             records.append(f"_new(_{cls.__name__}, ({', '.join(parts)})), ")
         vals[index] = "(" + "".join(records) + ")"
-    exec(f"def build(fl, iv):\n    return _new(_Frame, ({', '.join(vals)}))\n", names)  # noqa: S102
-    return names["build"]
+    src.append(f"    return _new(_Frame, ({', '.join(vals)}))")
+    exec("\n".join(src) + "\n", names)  # noqa: S102
+    return names["read"]
+
+
+def _looping_reader(fixed, want, hints, rints, floats, int_fields, float_fields, ts2_fields,
+                    record_steps):
+    """The reader of one program as getters and loops over the generic record builders (the
+    same checks as :func:`_generated_reader`)."""
+    fixed, head_ints, record_ints, get_floats = map(_getter, (fixed, hints, rints, floats))
+    # here the record integers follow the header integers
+    record_steps = [(i, make, fo, io + len(hints), n) for i, make, fo, io, n in record_steps]
+
+    def read(p):
+        if fixed(p) != want:
+            return None
+        itoks = head_ints(p)
+        if not all(t.isdigit() and len(t) <= _MAX_DIGITS for t in itoks):
+            return None
+        iv = tuple(map(int, itoks))
+        try:
+            fl = tuple(map(float, get_floats(p)))
+        except ValueError:
+            return None
+        total = sum(fl)
+        if total - total != 0.0:
+            return None
+        itoks = record_ints(p)
+        try:
+            iv += tuple([_SMALL_INTS[t] for t in itoks])
+        except KeyError:
+            more = _plain_ints(itoks)
+            if more is None:
+                return None
+            iv += more
+        vals = _FRAME_TEMPLATE.copy()
+        for index, i in int_fields:
+            vals[index] = iv[i]
+        for index, i in float_fields:
+            vals[index] = fl[i]
+        for index, i in ts2_fields:
+            vals[index] = _tuple_new(Ts2, iv[i:i + 3])
+        for index, make, fo, io, n in record_steps:
+            vals[index] = make(fl, iv, fo, io, n)
+        return _tuple_new(Frame, vals)
+    return read
 
 
 def _plain_ints(toks: tuple):
@@ -910,6 +1009,7 @@ def _lookup(sk: bytes):
         if len(sk) <= _MAX_CACHED_SKELETON:
             if len(_layouts) >= _MAX_LAYOUTS:
                 _layouts.clear()
+                _readers.clear()
             _layouts[sk] = layout
     return layout
 
@@ -917,57 +1017,38 @@ def _lookup(sk: bytes):
 def _whole(d: bytes):
     """The frame of a canonical datagram (see above), or None."""
     sk = d.translate(None, _WHOLE_DELETE)
-    layout = _layouts.get(sk, 0)
+    read = _readers.get(sk)  # the reader that last served this skeleton
+    if read is not None:
+        frame = read(d.translate(_TO_CUT).split(b"]"))
+        if frame is not None:
+            return frame
+    return _whole_by_layout(d, sk)
+
+
+def _whole_by_layout(d: bytes, sk: bytes):
+    """:func:`_whole` without the last reader: find the layout and the program (and remember
+    the program's reader for this skeleton)."""
+    layout = _lookup(sk)
+    if layout is _TRAILING_BLANK:  # DTrack1's "] \r\n": drop that blank, then look again
+        d = d.replace(b"] \r", b"]\r").replace(b"] \n", b"]\n")
+        if d[-2:] == b"] ":
+            d = d[:-1]
+        sk = d.translate(None, _WHOLE_DELETE)
+        layout = _lookup(sk)  # (its reader is remembered for this skeleton, not the first)
     if layout.__class__ is not _Layout:
-        layout = _lookup(sk)
-        if layout is _TRAILING_BLANK:  # DTrack1's "] \r\n": drop that blank, then look again
-            d = d.replace(b"] \r", b"]\r").replace(b"] \n", b"]\n")
-            if d[-2:] == b"] ":
-                d = d[:-1]
-            sk = d.translate(None, _WHOLE_DELETE)
-            layout = _lookup(sk)
-        if layout.__class__ is not _Layout:
-            return None
+        return None
     pieces = d.translate(_TO_CUT).split(b"]")
     idents = layout.idents(pieces)
-    program = layout.programs.get(idents, 0)
-    if program == 0:
+    read = layout.programs.get(idents, 0)
+    if read == 0:
         if len(layout.programs) >= _MAX_PROGRAMS:
             layout.programs.clear()
-        program = layout.programs[idents] = _program(layout, idents)
-    if program is None:
+        read = layout.programs[idents] = _program(layout, idents, sk)
+    if read is None:
         return None
-    fixed, expected, head_ints, record_ints, get_floats, build = program
-    if fixed(pieces) != expected:
-        return None
-    itoks = head_ints(pieces)  # frame counters, calibrated counts: often large
-    if itoks:
-        digits = b"".join(itoks)
-        if not digits.isdigit() or len(digits) > _MAX_DIGITS and max(map(len, itoks)) > _MAX_DIGITS:
-            return None
-        try:
-            iv = tuple(map(int, itoks))
-        except ValueError:  # an empty piece
-            return None
-    else:
-        iv = ()
-    itoks = record_ints(pieces)  # ids and the like: usually small
-    if itoks:
-        try:
-            iv += itemgetter(*itoks)(_SMALL_INTS) if len(itoks) > 1 else (_SMALL_INTS[itoks[0]],)
-        except KeyError:
-            more = _plain_ints(itoks)
-            if more is None:
-                return None
-            iv += more
-    try:
-        fl = tuple(map(float, get_floats(pieces)))
-    except ValueError:
-        return None
-    total = sum(fl)
-    if total - total != 0.0:  # a NaN or infinity (or an overflowing sum): the careful path decides
-        return None
-    return build(fl, iv)
+    if sk in _layouts:
+        _readers[sk] = read
+    return read(pieces)
 
 
 # ---- datagram level -----------------------------------------------------------------------
