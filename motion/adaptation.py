@@ -643,6 +643,19 @@ class Pose:
         return decode(self.body.exact_layout(), unpack([self.row]))
 
 
+@dataclass(frozen=True)
+class PreparedClip:
+    """A clip made ready to play by :meth:`Adapter.prepare`: its packed ``rows`` (chains
+    re-sampled), the knee/elbow directions per row (``mids``) and the foot ``contacts`` per frame
+    on ``character``'s body."""
+
+    clip: str
+    character: str
+    rows: list
+    mids: list
+    contacts: list
+
+
 @dataclass
 class HitEvent:
     """The frame at the clip's hit time: target and effector (world, m), error (m), time (s)."""
@@ -759,12 +772,28 @@ class Adapter:
 
     # ------------------------------------------------------------------ commands
 
+    def prepare(self, clip, body: "Body | None" = None, rows: "PreparedClip | None" = None) -> "PreparedClip":
+        """What :meth:`strike` computes of a clip before it plays (packed rows, knee/elbow
+        directions, foot contacts on ``body``, default the current one): a few milliseconds, so a
+        runtime does it in its search thread (or ahead of time) and passes the result to
+        :meth:`strike`. ``rows``: an earlier preparation of the same clip for any character (its
+        rows and directions are reused; only the contacts depend on the body). Pure: it changes
+        nothing in the adapter."""
+        body = body or self.body
+        if rows is not None and rows.clip == clip.name:
+            packed, mids = rows.rows, rows.mids
+        else:
+            packed = rows_of(clip.mi)
+            mids = _mids_table(packed)
+        return PreparedClip(clip.name, body.character.name, packed, mids, self._contacts(clip.mi, clip.fps, body))
+
     def strike(self, clip, start_frame: int, hit_frame: int, fit, target_world, *, mode: str = "fixed",
-               root_frame=None) -> None:
+               root_frame=None, prepared: "PreparedClip | None" = None) -> None:
         """Start a strike: database ``clip`` (:class:`motion.database.Clip`) from ``start_frame`` with
         its hit at ``hit_frame`` (clip frames), ``fit`` (theta, x0, z0: the clip's start root
         frame onto the fighter's root frame ``root_frame`` at request time, default now), aiming
-        at ``target_world`` (x, y, z). ``mode``: ``"fixed"`` or ``"follow"``."""
+        at ``target_world`` (x, y, z). ``mode``: ``"fixed"`` or ``"follow"``. ``prepared``: the
+        clip's :meth:`prepare` (used when it is of this clip and the current character)."""
         if mode not in ("fixed", "follow"):
             raise ValueError(f"mode must be 'fixed' or 'follow', got {mode!r}")
         if clip.kind not in KINDS:
@@ -774,7 +803,9 @@ class Adapter:
             raise ValueError(f"target must be three finite numbers, got {target_world!r}")
         if not 0 <= start_frame <= hit_frame < clip.n_frames:
             raise ValueError(f"frames must satisfy 0 <= start {start_frame} <= hit {hit_frame} < {clip.n_frames}")
-        rows = rows_of(clip.mi)
+        if prepared is None or prepared.clip != clip.name or prepared.character != self.body.character.name:
+            prepared = self.prepare(clip)
+        rows = prepared.rows
         ls = self.body.leg_scale
         row_s = rows[start_frame]
         f = root_axes(row_s[3:12])
@@ -784,8 +815,8 @@ class Adapter:
         local = (f[1], 0.0, -f[0], 0.0, 1.0, 0.0, f[0], 0.0, f[1])     # world -> clip start root frame
         r = ik.mm(_yaw(*g), ik.mm((c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c), local))
         wx, wz = ox + g[1] * x0 + g[0] * z0, oz - g[0] * x0 + g[1] * z0
-        contacts = self._contacts(clip.mi, clip.fps)
-        layer = _Layer(rows, clip.fps, start_frame, r, (row_s[0], row_s[2]), (wx, wz), contacts)
+        layer = _Layer(rows, clip.fps, start_frame, r, (row_s[0], row_s[2]), (wx, wz), prepared.contacts,
+                       mids=prepared.mids)
         self._transition(layer, self.blend_in)
         limb = _LIMB_OF_KIND[clip.kind]
         st = _Strike(clip.kind, limb, self.body.points[HIT_POINT[clip.kind]], float(hit_frame),
@@ -800,13 +831,14 @@ class Adapter:
         st.rate = clip_time / st.approach
         self.strike_state = st
 
-    def strike_selection(self, selection, db, *, mode: str = "fixed", root_frame=None) -> None:
+    def strike_selection(self, selection, db, *, mode: str = "fixed", root_frame=None,
+                         prepared: "PreparedClip | None" = None) -> None:
         """Start the strike a :class:`motion.retrieval.Selection` chose (target: its request's,
         in the root frame the search was made from: ``root_frame``, default the current one)."""
         rf = root_frame or self.root_frame()
         clip = db.clips[selection.clip_index]
         self.strike(clip, selection.start_frame, selection.hit_frame, selection.alignment,
-                    self.to_world(selection.request.target, rf), mode=mode, root_frame=rf)
+                    self.to_world(selection.request.target, rf), mode=mode, root_frame=rf, prepared=prepared)
 
     def set_target(self, target_world) -> None:
         """Follow mode: the target moved (world). Ignored in fixed mode or after the hit."""
@@ -828,13 +860,14 @@ class Adapter:
 
     # ------------------------------------------------------------------ internals
 
-    def _contacts(self, mi: MIClip, fps: float):
-        targets = canonical_targets(self.body.layout, mi)
-        positions = np.zeros((mi.n_frames, self.body.n_joints, 3))
+    def _contacts(self, mi: MIClip, fps: float, body: "Body | None" = None):
+        body = body or self.body
+        targets = canonical_targets(body.layout, mi)
+        positions = np.zeros((mi.n_frames, body.n_joints, 3))
         for j, v in targets.items():
             if not isinstance(j, str):
                 positions[:, j] = v
-        mask = detect_contacts(positions, self.body.layout, fps, floor=0.0).mask
+        mask = detect_contacts(positions, body.layout, fps, floor=0.0).mask
         return [tuple(bool(x) for x in m) for m in mask]
 
     def _transition(self, layer: _Layer, duration: float) -> None:
@@ -1377,6 +1410,6 @@ def _transpose(m):
     return (m[0], m[3], m[6], m[1], m[4], m[7], m[2], m[5], m[8])
 
 
-__all__ = ["Adapter", "Body", "Pose", "HitEvent", "guard_loop", "blend_rows", "rows_of", "unpack", "resample_chain",
+__all__ = ["Adapter", "Body", "Pose", "HitEvent", "PreparedClip", "guard_loop", "blend_rows", "rows_of", "unpack", "resample_chain",
            "root_axes", "CHAIN_VERTICES", "ROW_LENGTH", "BLEND_IN_S", "BLEND_OUT_S", "RECOVERY_S", "MORPH_S",
            "BALANCE_RADIUS_M", "GROUP_LIMITS_DEG"]

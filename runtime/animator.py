@@ -115,6 +115,8 @@ class Animator:
         self.adapter = Adapter(self.characters[character], guard, body=self.body(character))
         self.base = base_for(root, *self.adapter.root_frame())
         self.strike_id: int | None = None    # the behaviour's strike number being played
+        self._rows: dict = {}                # clip index -> a PreparedClip (its rows, any character)
+        self._prepared: dict = {}            # (clip index, character) -> PreparedClip
         self._hits_seen = 0
 
     def body(self, name: str) -> Body:
@@ -142,8 +144,43 @@ class Animator:
         """Move the stage so that the fighter's root is ``root`` (while standing or stepping)."""
         self.base = base_for(root, *self.adapter.root_frame())
 
-    def begin(self, strike_id: int, selection, db, snapshot: Snapshot, mode: str) -> None:
-        """Start the strike ``selection`` chose from ``snapshot`` (``mode``: fixed or follow)."""
+    def prepare(self, selection, db, character: str):
+        """The clip of ``selection`` made ready for ``character`` (:meth:`Adapter.prepare`, kept:
+        a clip's rows once, its contacts once per character). Safe from the search and warm-up
+        threads: it only adds to the cache."""
+        return self.prepared(db, selection.clip_index, character)
+
+    def prepared(self, db, index: int, character: str):
+        key = (index, character)
+        hit = self._prepared.get(key)
+        if hit is None:
+            any_char = self._rows.get(index)
+            hit = self.adapter.prepare(db.clips[index], self.body(character), any_char)
+            self._rows.setdefault(index, hit)
+            self._prepared[key] = hit
+        return hit
+
+    def warm(self, db, characters, stop=None, pause=None) -> int:
+        """Prepare every clip of ``db`` for each of ``characters`` (names, in that order) ahead of
+        the strikes; ``stop`` (an Event) ends it early; while ``pause()`` is true (a search is
+        running) it waits. Returns how many were made."""
+        import time
+        made = 0
+        for name in characters:
+            for index in range(len(db.clips)):
+                while pause is not None and pause() and not (stop is not None and stop.is_set()):
+                    time.sleep(0.002)
+                if stop is not None and stop.is_set():
+                    return made
+                if (index, name) not in self._prepared:
+                    self.prepared(db, index, name)
+                    made += 1
+                time.sleep(0)       # let the frame loop in between two clips
+        return made
+
+    def begin(self, strike_id: int, selection, db, snapshot: Snapshot, mode: str, prepared=None) -> None:
+        """Start the strike ``selection`` chose from ``snapshot`` (``mode``: fixed or follow;
+        ``prepared``: :meth:`prepare`'s result, if the search thread made it)."""
         # the stage may have been moved since the snapshot: express its root frame in today's stage
         root_frame = snapshot.root_frame
         if snapshot.base != self.base:
@@ -151,7 +188,7 @@ class Animator:
             o = self.base.to_root(r.position)
             yaw = wrap_angle(r.yaw - self.base.yaw)
             root_frame = ((o[0], o[2]), (math.sin(yaw), math.cos(yaw)))
-        self.adapter.strike_selection(selection, db, mode=mode, root_frame=root_frame)
+        self.adapter.strike_selection(selection, db, mode=mode, root_frame=root_frame, prepared=prepared)
         self.strike_id = strike_id
 
     def cancel(self) -> None:

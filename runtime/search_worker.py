@@ -4,7 +4,9 @@ The frame loop :meth:`SearchWorker.submit`\\ s a job (the behaviour's strike req
 :class:`runtime.animator.Snapshot` it starts from) and, each frame, :meth:`SearchWorker.poll`\\ s
 for finished ones; it never waits. One slot: a job submitted while another waits replaces it
 (the replaced one comes back as ``superseded``), so a burst of commands searches only for the
-last. The search itself is :meth:`motion.retrieval.Retriever.search`; a bad request
+last. The search itself is :meth:`motion.retrieval.Retriever.search`, followed by an optional
+``prepare(selection, job)`` (e.g. :meth:`motion.adaptation.Adapter.prepare`: the clip's rows and
+foot contacts, a few milliseconds the frame loop need not spend); a bad request
 (:class:`motion.retrieval.RequestError`) or any other failure comes back as the result's
 ``error`` text, never as an exception in the frame loop, and the thread goes on.
 """
@@ -39,6 +41,7 @@ class SearchResult:
     job: SearchJob
     selection: Any = None
     error: str | None = None
+    prepared: Any = None
     superseded: bool = False
     queue_ms: float = 0.0
     search_ms: float = 0.0
@@ -50,11 +53,11 @@ class SearchWorker:
     ``request_of(limb, target)`` builds the request (default :meth:`motion.retrieval.Request.make`)."""
 
     def __init__(self, search: Callable, request_of: Callable | None = None,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, prepare: Callable | None = None):
         if request_of is None:
             from motion.retrieval import Request
             request_of = Request.make
-        self._search, self._request_of, self.clock = search, request_of, clock
+        self._search, self._request_of, self.clock, self._prepare = search, request_of, clock, prepare
         self._cond = threading.Condition()
         self._job: SearchJob | None = None
         self._done: list[SearchResult] = []
@@ -81,6 +84,11 @@ class SearchWorker:
                 self._done.append(SearchResult(self._job, superseded=True, finished=self.clock()))
             self._job = job
             self._cond.notify_all()
+
+    @property
+    def pending(self) -> bool:
+        """A job waits to run."""
+        return self._job is not None
 
     def poll(self) -> list[SearchResult]:
         """The results finished since the last poll (never blocks)."""
@@ -109,15 +117,21 @@ class SearchWorker:
                 job, self._job = self._job, None
                 self.busy = True
             start = self.clock()
-            selection, error = None, None
+            selection, error, prepared = None, None, None
             try:
                 request = self._request_of(job.request.limb, job.target)
                 selection = self._search(job.snapshot.pose, job.character, request)
             except Exception as err:   # a failed search is a result, not the end of the thread
                 error = f"{type(err).__name__}: {err}"
+            searched = self.clock()
+            if selection is not None and self._prepare is not None:
+                try:
+                    prepared = self._prepare(selection, job)
+                except Exception:   # noqa: BLE001 - the frame loop prepares it itself then
+                    prepared = None
             end = self.clock()
-            result = SearchResult(job, selection, error, False, (start - job.submitted) * 1e3,
-                                  (end - start) * 1e3, end)
+            result = SearchResult(job, selection, error, prepared, False, (start - job.submitted) * 1e3,
+                                  (searched - start) * 1e3, end)
             with self._cond:
                 self._done.append(result)
                 self.searches += 1

@@ -197,7 +197,8 @@ class Session:
         from calibration.library import CHARACTERS_FILE
         from motion.characters import CharacterError, load_characters
         from motion.dbcache import open_database
-        from motion.retrieval import Retriever, guard_pose
+        from motion.adaptation import guard_loop
+        from motion.retrieval import Retriever
         from rig.rigfile import RigFileError, load_rig, resolve_rig_path
 
         from .cmd_db import default_cache_path
@@ -233,7 +234,7 @@ class Session:
         if not self.db.clips:
             raise SessionError(f"no strike clips in {data.path}")
         self.retriever = Retriever(self.db, self.characters)
-        self.guard = guard_pose(self.db)
+        self.guard = guard_loop(self.db)
         self.data_path = data.path
 
     def _script(self):
@@ -376,8 +377,11 @@ class Session:
             if o.mode == "fixed":
                 self.fighter.follow = False
             self.animator = Animator(self.characters, self.start_character, self.guard, self.fighter.root)
-            self.worker = SearchWorker(self.retriever.search, clock=self.clock).start()
+            db, animator = self.db, self.animator
+            self.worker = SearchWorker(self.retriever.search, clock=self.clock,
+                                       prepare=lambda sel, job: animator.prepare(sel, db, job.request.character)).start()
             self._threads.append(self.worker)
+            self._start_warm_up()
             now = lambda: self.clock() - self.t0  # noqa: E731
             self.bus = CommandBus(now, ScriptScheduler(script) if script else None)
             restore.append(self._install_signals())
@@ -406,6 +410,21 @@ class Session:
                 window.close()
             slog.close()
         return result
+
+    def _start_warm_up(self) -> None:
+        """Prepare the clips (rows, foot contacts) for every character in a background thread,
+        the starting character first, pausing while a search runs: a strike then needs only its
+        search between the command and its first frame."""
+        names = [self.start_character] + [n for n in self.characters if n != self.start_character]
+        worker, stop = self.worker, self._stop
+
+        def busy() -> bool:
+            return worker.busy or worker.pending
+
+        thread = threading.Thread(target=self.animator.warm, args=(self.db, names, stop, busy),
+                                  name="clip-warm-up", daemon=True)
+        thread.start()
+        self._warm_thread = thread
 
     def _facing_yaw(self) -> float:
         """Yaw that faces the rig's head rest position from the fighter's start."""
@@ -705,7 +724,7 @@ class Session:
         request_frame, snap, _ = jobs[req.strike]
         mode = "follow" if current.follow else "fixed"
         try:
-            animator.begin(req.strike, s, self.db, snap, mode)
+            animator.begin(req.strike, s, self.db, snap, mode, prepared=res.prepared)
         except (ValueError, KeyError) as err:
             fields.update(applied=False, error=str(err))
             emit("selection", t, fields)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from calibration.library import CHARACTERS_FILE
-from motion.adaptation import Adapter, guard_loop
+from motion.adaptation import Adapter, Body, guard_loop
 from motion.characters import load_characters
 from motion.dbcache import open_database
 from motion.retrieval import Request, Retriever, guard_pose
@@ -330,3 +330,26 @@ def test_strike_started_mid_loop_hits_within_1cm(world, loop, kind, idle_s):
     for _ in range(240):                         # back in the loop afterwards
         poses.append(ad.step(DT))
     assert ad.idle and ad.layer.overlap > 0
+
+
+def test_a_prepared_clip_plays_exactly_as_one_prepared_at_the_command(world):
+    """Adapter.prepare (what the runtime's search thread does) gives the same frames; one made
+    for another character is not used."""
+    db, chars, retriever, guard = world
+    target = (0.05, 1.45, 0.55)
+    runs = []
+    for how in ("command", "prepared", "other"):
+        ad = Adapter(chars["woman"], guard)
+        for _ in range(3):
+            ad.step(DT)
+        sel = retriever.search(ad.current_pose(), chars["woman"], Request.make("right_hand", target))
+        prepared = None
+        if how == "prepared":
+            prepared = ad.prepare(db.clips[sel.clip_index])
+            assert prepared.character == "woman" and len(prepared.rows) == db.clips[sel.clip_index].n_frames
+        elif how == "other":
+            prepared = ad.prepare(db.clips[sel.clip_index], Body(chars["tall"]))
+        ad.strike_selection(sel, db, prepared=prepared)
+        runs.append(np.array([ad.step(DT).array() for _ in range(60)]))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    np.testing.assert_array_equal(runs[0], runs[2])

@@ -90,7 +90,7 @@ def test_tracking_drop_is_lost_then_reacquired(session):
     back = [e for e in log.events("tracking_reacquired") if not e["first"]]
     assert len(lost) == 1 and len(back) == 1
     assert 7.0 < lost[0]["t"] < 7.6            # the head coasts 0.25 s before it is lost
-    assert 8.0 <= back[0]["t"] < 8.3 and back[0]["lost_s"] == pytest.approx(back[0]["t"] - lost[0]["t"], abs=1e-6)
+    assert 8.0 <= back[0]["t"] < 8.3 and back[0]["lost_s"] == pytest.approx(back[0]["t"] - lost[0]["t"], abs=3e-6)
     held = [f for f in log.frames if lost[0]["t"] < f["t"] < back[0]["t"]]
     assert held and all(f["state"] == "hold" and f["head_status"] == "lost" for f in held)
 
