@@ -495,11 +495,14 @@ class Session:
             from .render.context import open_display
             screen = self.rig.screens[0]
             size = (1280, 720) if view == "operator" else tuple(int(v) for v in screen.pixels)
-            display = open_display(stereo, size, title=f"vrfighter - {self.rig.name}",
+            emitter = getattr(self.devices, "emitter", None)
+            display = open_display(stereo, size, title=f"vrfighter - {self.rig.name}", emitter=emitter is not None,
                                    fullscreen=bool(screen.fullscreen) and view == "wall")
+            # frame-sequential stereo tells the shutter emitter which eye each frame shows
             renderer = LiveRenderer(display.window.ctx, self.rig.screens, stereo=display.mode, view=view,
                                     window=display.window, colours=colours, ipd=self.rig.glasses.ipd_m,
-                                    swap_eyes=self.rig.display.swap_eyes)
+                                    swap_eyes=self.rig.display.swap_eyes,
+                                    emitter=None if emitter is None else emitter.set_eye)
             self.render_info = f"window ({display.mode}, {view} view)"
             self._window_keys = window_key_map(self.rig)
             return renderer, display.window
