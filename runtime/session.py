@@ -47,14 +47,14 @@ import signal
 import statistics
 import threading
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from .commands import CommandBus, ScriptScheduler, load_script, parse_script
-from .fighter import Fighter, FighterParams, FighterState, RootPose
+from .fighter import Fighter, FighterParams, FighterState
 from .sessionlog import SessionLog, make_header
 
 log = logging.getLogger("vrfighter.session")

@@ -172,7 +172,6 @@ def test_kill_9_leaves_the_log_readable_up_to_the_last_second(tmp_path, mocap_di
     proc = _spawn(tmp_path, mocap_dir, log, "--commands", str(REPO / "runtime/scripts/demo.txt"))
     try:
         _wait_for_rows(log, 3.0)
-        killed_at = time.monotonic()
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)
     finally:
@@ -186,7 +185,6 @@ def test_kill_9_leaves_the_log_readable_up_to_the_last_second(tmp_path, mocap_di
     frames = contents.frames
     assert frames and frames[-1]["t"] >= last - 1.0       # frame rows right up to the end
     assert any(e["command"] == "right_punch" for e in contents.events("command"))
-    del killed_at
 
 
 def test_sigterm_and_quit_shut_down_cleanly(tmp_path, mocap_dir):
@@ -219,11 +217,9 @@ def test_sigterm_and_quit_shut_down_cleanly(tmp_path, mocap_dir):
     assert json.loads(out)["stop"] == "Ctrl-C"
     json.loads(log.read_text().splitlines()[-1])
 
-    quit_log = tmp_path / "quit.jsonl"
     result = run_session(tmp_path, mocap_dir, "quit", script_text="1.0 quit\n", render=False)
     assert result.stop_reason == "quit" and 1.0 <= result.duration_s < 3.0
     assert read_log(result.log_path, strict=True).events("command")[-1]["command"] == "quit"
-    del quit_log
 
 
 def test_bad_script_and_rig_are_clear_errors(tmp_path, mocap_dir):
