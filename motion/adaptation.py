@@ -20,8 +20,12 @@ so rows of any actor blend):
 3. **constraint**: with ``t_h`` the hit time, ``p`` the effector (hit point: wrist or ankle) of
    the un-adapted pose and ``X`` the target, the effector is driven to ``p(t) + d(t)``,
    ``d(t) = w(t) (X - p(t_h))`` with ``w`` easing 0 -> 1 from the strike's start to ``t_h`` and
-   back to 0 over ``RECOVERY_S`` after it; the frame at ``t_h`` is always played (the clock
-   snaps onto it) and aims at ``X`` itself. Mode ``"fixed"``: ``X`` is where the target was at
+   back to 0 over ``RECOVERY_S`` after it, applied as the rotation and stretch of the limb
+   about its root that take the hit frame's limb onto ``X`` (weighted by ``w``; a world offset
+   could pull a chambered leg through its hip), minus the balance shift; the approach lasts
+   long enough for the limb's joints to stay under ``APPROACH_SPEED_MAX`` (planned at the
+   command); the frame at ``t_h`` is always played (the clock snaps onto it) and aims at ``X``
+   itself. Mode ``"fixed"``: ``X`` is where the target was at
    the command; ``"follow"``: :meth:`Adapter.set_target` moves it until the hit.
 4. **IK on the mixed representation** (:mod:`motion.ik`): analytic limb when it reaches;
    otherwise body groups (arm: clavicle, spine, pelvis lean; leg: pelvis lean about the support
@@ -59,6 +63,9 @@ RECOVERY_S = 0.35
 MIN_APPROACH_S = 0.08
 APPROACH_MARGIN_S = 0.05     # the cross-fade ends at least this long before the hit
 CORRECTION_SPEED = 2.5       # m/s: mean speed of the constraint offset d(t) at most
+APPROACH_SPEED_MAX = 11.0    # m/s: the strike limb's joints during the approach at most (see Adapter._plan_approach)
+APPROACH_STRETCHES = (1.0, 1.1, 1.2, 1.35, 1.5, 1.75, 2.0, 2.5)
+"""Approach times tried by :meth:`Adapter._plan_approach`, as multiples of the shortest one."""
 MORPH_S = 0.4
 FOOT_RELEASE_S = 0.1
 _PIN_TOL2 = 1e-4 ** 2      # a planted ankle this near its pin (squared, m^2) is not re-solved
@@ -654,6 +661,10 @@ class PreparedClip:
     rows: list
     mids: list
     contacts: list
+    path: "np.ndarray | None" = None
+    """``(F, K, 3)``: the strike limb's middle joint, end, distal joint (and toe tip) per frame
+    on ``character``'s body, in the clip's own frame (m): the approach planning's input (see
+    :meth:`Adapter._plan_approach`)."""
 
 
 @dataclass
@@ -728,6 +739,7 @@ class Adapter:
         self._fade_time = 0.0
         self._last_src = None
         self._last_out = None
+        self._last_pos = None            # joint positions of the last output
         self._lmids = None               # middle directions of _last_out (on demand)
         self._rm = [_UNK] * 4            # middle directions of the row being adapted
         self._body_now: Body | None = None
@@ -785,7 +797,12 @@ class Adapter:
         else:
             packed = rows_of(clip.mi)
             mids = _mids_table(packed)
-        return PreparedClip(clip.name, body.character.name, packed, mids, self._contacts(clip.mi, clip.fps, body))
+        positions = self._positions(clip.mi, body)
+        contacts = self._contacts(clip.mi, clip.fps, body, positions)
+        path = None
+        if clip.kind in _LIMB_OF_KIND:
+            path = positions[:, [j for j in body.limb_joints[_LIMB_OF_KIND[clip.kind]][1:] if j >= 0]]
+        return PreparedClip(clip.name, body.character.name, packed, mids, contacts, path)
 
     def strike(self, clip, start_frame: int, hit_frame: int, fit, target_world, *, mode: str = "fixed",
                root_frame=None, prepared: "PreparedClip | None" = None) -> None:
@@ -828,8 +845,52 @@ class Adapter:
         d = ik.norm(ik.sub(target, self._hit_point(st, layer, self.body)))
         st.t0 = self.time
         st.approach = max(clip_time, self.blend_in + APPROACH_MARGIN_S, MIN_APPROACH_S, d / CORRECTION_SPEED)
+        if prepared.path is not None and self._last_pos is not None:
+            st.approach = self._plan_approach(st, layer, prepared.path, clip.fps, st.approach)
         st.rate = clip_time / st.approach
         self.strike_state = st
+
+    def _plan_approach(self, st: _Strike, layer: _Layer, path, fps: float, approach: float) -> float:
+        """The approach time (s, at least ``approach``) for which the strike limb's joints stay
+        under :data:`APPROACH_SPEED_MAX` (or the clip's own fastest speed over the approach, if
+        faster): the cross-fade from what plays, the clip slowed to fit the approach and the
+        offset to the target add up (a clip already fast at its start frame, faded in while the
+        offset pulls the same way, would move the foot twice as fast as any performer). The
+        limb is modelled as positions: ``(1 - f) g + f c(t) + w D`` with ``g`` the limb now,
+        ``c`` the clip's path placed in the world, ``f`` and ``w`` the fade and the offset's
+        weight, ``D`` the offset; candidates up to :data:`APPROACH_STRETCH_MAX` times the
+        approach, in one NumPy pass at the command."""
+        dt = self._dt
+        start, hit = st.start_frame, st.hit_frame
+        clip_time = (hit - start) / fps
+        if clip_time <= 0.0 or dt <= 0.0:
+            return approach
+        ls = self.body.leg_scale
+        m = layer.yaw
+        r = np.array([[m[0], m[1], m[2]], [m[3], m[4], m[5]], [m[6], m[7], m[8]]])
+        ax, az = layer.anchor_src
+        off = np.array([layer.anchor_world[0], 0.0, layer.anchor_world[1]]) - r @ np.array([ax * ls, 0.0, az * ls])
+        i0, i1 = int(start), min(int(math.ceil(hit)) + 1, len(path))
+        seg = path[i0:i1] @ r.T + off                                  # (S, K, 3) world
+        own = np.linalg.norm(np.diff(seg, axis=0), axis=-1).max() * fps if len(seg) > 1 else 0.0
+        limit = max(APPROACH_SPEED_MAX, own) * dt
+        g = np.array([self._last_pos[j] for j in self.body.limb_joints[st.limb][1:] if j >= 0])
+        d = np.subtract(st.target, self._hit_point(st, layer, self.body))
+        cands = approach * np.array(APPROACH_STRETCHES)                   # (C,)
+        n = int(math.ceil(cands[-1] / dt)) + 1
+        t = np.arange(n + 1) * dt                                          # (N,)
+        u = np.clip(t[None, :] / cands[:, None], 0.0, 1.0)                # (C, N)
+        w = u * u * (3.0 - 2.0 * u)
+        fb = np.clip(t / self.blend_in, 0.0, 1.0) if self.blend_in > 0 else np.ones_like(t)
+        f = (fb * fb * (3.0 - 2.0 * fb))[None, :, None, None]
+        phi = np.clip(u * (hit - start), 0.0, len(seg) - 1.0)             # clip frames from start
+        k = np.minimum(phi.astype(int), len(seg) - 2) if len(seg) > 1 else np.zeros_like(phi, dtype=int)
+        a = (phi - k)[..., None, None]
+        c = seg[k] * (1.0 - a) + seg[np.minimum(k + 1, len(seg) - 1)] * a   # (C, N, K, 3)
+        e = (1.0 - f) * g[None, None] + f * c + w[..., None, None] * d[None, None, None, :]
+        step = np.linalg.norm(np.diff(e, axis=1), axis=-1).max(axis=(1, 2))   # (C,)
+        ok = np.nonzero(step <= limit)[0]
+        return float(cands[ok[0]] if len(ok) else cands[int(np.argmin(step))])
 
     def strike_selection(self, selection, db, *, mode: str = "fixed", root_frame=None,
                          prepared: "PreparedClip | None" = None) -> None:
@@ -860,13 +921,20 @@ class Adapter:
 
     # ------------------------------------------------------------------ internals
 
-    def _contacts(self, mi: MIClip, fps: float, body: "Body | None" = None):
-        body = body or self.body
+    @staticmethod
+    def _positions(mi: MIClip, body: Body) -> np.ndarray:
+        """Joint positions ``(F, J, 3)`` of a clip on ``body`` (its own frame, vectorised)."""
         targets = canonical_targets(body.layout, mi)
         positions = np.zeros((mi.n_frames, body.n_joints, 3))
         for j, v in targets.items():
             if not isinstance(j, str):
                 positions[:, j] = v
+        return positions
+
+    def _contacts(self, mi: MIClip, fps: float, body: "Body | None" = None, positions=None):
+        body = body or self.body
+        if positions is None:
+            positions = self._positions(mi, body)
         mask = detect_contacts(positions, body.layout, fps, floor=0.0).mask
         return [tuple(bool(x) for x in m) for m in mask]
 
@@ -1076,12 +1144,8 @@ class Adapter:
             w = self._weight(st, layer)
             if hit_now:
                 target = st.target
-            elif w > 0.0 and st.hit_done and not st.hit_groups:
-                target = self._recovery_target(st, layer, body, pos, p, drop, w)
             elif w > 0.0:
-                ph = self._hit_point(st, layer, body)
-                d = ik.sub(st.target, ph)
-                target = (p[0] + w * d[0], p[1] + w * d[1], p[2] + w * d[2])
+                target = self._limb_target(st, layer, body, pos, p, drop, w)
             if target is not None:
                 pos, reached, groups = self._reach(body, row, pos, st, target)
                 if self.balance and pins:
@@ -1097,6 +1161,7 @@ class Adapter:
             pos = self._solve_leg(body, row, pos, side, pin)
 
         self._last_out = row
+        self._last_pos = pos
         self._lmids = self._rm
         if hit_now:
             st.hit_done = True
@@ -1141,30 +1206,50 @@ class Adapter:
     def _limb_root(body: Body, limb: int) -> int:
         return body.points[("left_shoulder", "right_shoulder", "left_hip", "right_hip")[limb]]
 
-    def _recovery_target(self, st: _Strike, layer: _Layer, body: Body, pos, p, drop, w):
-        """After the hit the correction eases out as a rotation and stretch of the limb about its
-        root (the hit frame's one, weighted by ``w``) rather than as a world offset, which would
-        fold a retracting leg onto its hip."""
+    def _limb_target(self, st: _Strike, layer: _Layer, body: Body, pos, p, drop, w):
+        """The constraint's target for the effector at weight ``w`` (before and after the hit):
+        the offset from the clip's hit point to the target, taken as a rotation and stretch of
+        the limb about its root (those that take the hit frame's limb onto the target, weighted
+        by ``w``) rather than as a world offset: a world offset added to a chambered leg or a
+        retracting arm can pull its end through its root (the knee or elbow then folds and
+        whips round in a frame or two); the rotation keeps the limb's own bend. The balance
+        shift so far (in ``p``, not in the hit point) is taken off with the same weight, so the
+        frame before the hit lands where the hit frame does. After a hit that the limb alone
+        reached, the stretch alone must not call for the body groups."""
         ph = self._hit_point(st, layer, body)
         rh = st.root_hit
         u1, u2 = ik.sub(ph, rh), ik.sub(st.target, rh)
         n1, n2 = ik.norm(u1), ik.norm(u2)
-        r = pos[self._limb_root(body, st.limb)]
+        sx, sz = self._shift
+        r = pos[body.limb_roots[st.limb]]
         r = (r[0], r[1] + drop, r[2])
         v = ik.sub(p, r)
         if n1 < 1e-9 or n2 < 1e-9:
-            return ik.add(r, v)
+            d = ik.sub(st.target, ph)
+            return (p[0] + w * (d[0] - sx), p[1] + w * d[1], p[2] + w * (d[2] - sz))
         axis = ik.cross(u1, u2)
         na = ik.norm(axis)
         if na > 1e-12:
             v = ik.mv(ik.axis_angle((axis[0] / na, axis[1] / na, axis[2] / na),
                                     w * math.atan2(na, ik.dot(u1, u2))), v)
-        k = (n2 / n1) ** w
+        # a shorter limb at the hit shrinks the limb by a factor (which slows it); a longer one
+        # lengthens it by a length (a factor would amplify the clip's own extension speed)
         nv = ik.norm(v)
+        if n2 <= n1 or nv < 1e-9:
+            k = (n2 / n1) ** w
+        else:
+            k = 1.0 + w * (n2 - n1) / nv
+        ex, ey, ez = k * v[0] - w * sx, k * v[1], k * v[2] - w * sz
+        # the body groups are called for only as far as the target itself needs them, weighted
+        # by w: the stretch of a limb that straightens after the hit must not call them
         reach = ik.REACH * (body.limb_a[st.limb] + body.limb_b[st.limb])
-        if k * nv > reach:              # the stretch alone must not call for the body groups
-            k = max(1.0, reach / nv) if nv > 1e-9 else 1.0
-        return (r[0] + k * v[0], r[1] + k * v[1], r[2] + k * v[2])
+        tx, ty, tz = st.target
+        need = _sqrt((tx - r[0]) ** 2 + (ty - r[1]) ** 2 + (tz - r[2]) ** 2)
+        most = reach + w * (need - reach) if need > reach else reach
+        e = _sqrt(ex * ex + ey * ey + ez * ez)
+        if e > most:
+            ex, ey, ez = ex * most / e, ey * most / e, ez * most / e
+        return (r[0] + ex, r[1] + ey, r[2] + ez)
 
     def _update_pins(self, body: Body, pos, layer: _Layer, dt: float, st) -> dict:
         out = {}

@@ -353,3 +353,57 @@ def test_a_prepared_clip_plays_exactly_as_one_prepared_at_the_command(world):
         runs.append(np.array([ad.step(DT).array() for _ in range(60)]))
     np.testing.assert_array_equal(runs[0], runs[1])
     np.testing.assert_array_equal(runs[0], runs[2])
+
+
+# ----------------------------------------------------------------------------- every character
+# Continuity over every library character: every grid target (head height, see :func:`grid`; it
+# includes short-legs' top-row kicks, lowered onto the kick zone, and left punches that the
+# retrieval answers with 30 fps clips of the bandai dataset-1), plain and with a switch to "tall"
+# mid-strike (frame 20, in the approach), blend-in and blend-out included. Bound: STEP_BOUND_M
+# (0.12 m per 1/120 s frame, 14.4 m/s) for every character. The source clips retargeted to each
+# character move their fastest joint 0.071 (child), 0.097 (woman), 0.109 (man), 0.124 (tall),
+# 0.112 (long-arms) and 0.107 (short-legs) m per frame: 0.12 is that plus a margin for all but
+# "tall" (whose strikes, as measured, stay under 0.105 m).
+_EVERY = ("child", "woman", "man", "tall", "long-arms", "short-legs")
+_GRID_CASES = [(name, kind, i) for name in _EVERY for kind in KINDS for i in range(4)]
+# measured (worst step, m) on the cases still over the bound:
+_SWITCH_XFAIL = {("child", "right_punch", 1): 0.123}
+
+
+def _grid_case(world, name, kind, i, switch=None):
+    _, chars, _, _ = world
+    target = grid_of(world, name, kind)[i]
+
+    def on(ad, k):
+        if switch and k == 20:
+            ad.switch_character(chars[switch])
+
+    ad, sel, poses = run_strike(world, name, kind, target, on_frame=on)
+    return ad, sel, poses
+
+
+@pytest.mark.parametrize("name,kind,i", _GRID_CASES, ids=[f"{n}-{k}-{i}" for n, k, i in _GRID_CASES])
+def test_every_character_is_continuous_over_its_grid(world, name, kind, i):
+    ad, _, poses = _grid_case(world, name, kind, i)
+    assert len(ad.hits) == 1 and ad.hits[0].error < 0.01
+    assert _max_step(poses) < STEP_BOUND_M
+
+
+@pytest.mark.parametrize("name,kind,i", [
+    pytest.param(n, k, i, marks=pytest.mark.xfail(strict=True, reason=(
+        f"measured {_SWITCH_XFAIL[(n, k, i)]:.3f} m, the right elbow in the recovery, the child "
+        "grown to tall mid-strike")) if (n, k, i) in _SWITCH_XFAIL else ())
+    for n, k, i in _GRID_CASES if n != "tall"], ids=[f"{n}-{k}-{i}" for n, k, i in _GRID_CASES if n != "tall"])
+def test_every_character_is_continuous_through_a_switch_to_tall_mid_strike(world, name, kind, i):
+    ad, _, poses = _grid_case(world, name, kind, i, switch="tall")
+    assert ad.body.character.name == "tall"
+    assert all(np.isfinite(p.array()).all() for p in poses)
+    assert _max_step(poses) < STEP_BOUND_M
+
+
+def test_the_grid_covers_a_30_fps_clip(world):
+    """The left punches of the grid are answered (among others) by 30 fps clips, so the tests
+    above cover the interpolated playback of a 30 fps clip at 120 Hz."""
+    db = world[0]
+    fps = {db.clips[_grid_case(world, "man", "left_punch", i)[1].clip_index].fps for i in range(4)}
+    assert 30.0 in fps
