@@ -43,7 +43,7 @@ Units: metres, seconds, radians; world frame Y up, floor at y = 0.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -823,7 +823,6 @@ class Adapter:
         if prepared is None or prepared.clip != clip.name or prepared.character != self.body.character.name:
             prepared = self.prepare(clip)
         rows = prepared.rows
-        ls = self.body.leg_scale
         row_s = rows[start_frame]
         f = root_axes(row_s[3:12])
         (ox, oz), g = root_frame or self.root_frame()
