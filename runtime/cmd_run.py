@@ -147,11 +147,18 @@ def run(args) -> int:
     return 0
 
 
+def _error_text(s: dict) -> str:
+    e = (s.get("report_figures") or {}).get("hit_error_m") or {}
+    if e.get("median") is None:
+        return ""
+    return f"; hit error median {e['median'] * 100:.1f} cm, max {e['max'] * 100:.1f} cm"
+
+
 def format_summary(s: dict) -> str:
     """The end-of-session lines a supervisor reads."""
     lines = [f"session: {s['frames']} frames in {s['duration_s']:.1f} s (stopped: {s['stop']}); "
              f"render {s['render']}",
-             f"strikes {s['strikes']}: {s['hits']} hits, {s['misses']} misses",
+             f"strikes {s['strikes']}: {s['hits']} hits, {s['misses']} misses" + _error_text(s),
              f"frame time median {s['frame_ms_median']} ms, p99 {s['frame_ms_p99']} ms, max {s['frame_ms_max']} ms; "
              f"tracker-to-frame {s['tracker_to_frame_ms_median']} ms median",
              f"log: {s['log']}"]

@@ -35,6 +35,8 @@ States (:class:`FighterState`)::
   strike's target follows the head each frame; in *fixed* mode (``toggle_follow``) the fighter
   stays where it is and the target stays where the head was at the command (a dodge misses).
   The root does not move during a strike or its recovery (the clip's own motion is adaptation's).
+  In follow mode a strike commanded while the head is out of the kind's reach waits (at most
+  ``approach_s``) for the step in, then starts; the command's ack says ``approach``.
 - **Characters** switch at once on ``next_character`` / ``previous_character`` (wrapping),
   ``select_character N`` (1-based, library order) or ``character NAME``, also mid-strike (the
   strike goes on with the new body; the event says ``mid_strike``).
@@ -118,6 +120,7 @@ class FighterParams:
     turn_stop_rad: float = 0.03
     strike_timeout_s: float = 2.5
     recover_s: float = 0.4
+    approach_s: float = 1.5           # follow mode: a strike out of reach waits this long for the step in
     max_dt_s: float = 0.1
     max_root_z_m: float | None = None   # keep the root at room z <= this (e.g. behind a screen)
 
@@ -317,6 +320,7 @@ class Fighter:
         self._target_room: Vec3 | None = None
         self._recover_until = 0.0
         self._queued: BusCommand | None = None
+        self._approach: tuple[BusCommand, float] | None = None   # a strike waiting for the step in
         self._reset_pending = False
         self._count = 0
         self._head: Vec3 | None = None
@@ -373,6 +377,7 @@ class Fighter:
         band = guard_band(self.reach, self._head[1], p) if self._head is not None else None
         if not self.striking:
             self._move(dt, band)
+            self._release_approach(t, events, requests)
         distance = self._distance()
         target_root = None if self._target_room is None else self._strike.root.to_root(self._target_room)
         return FighterOutput(t, self.state, self.root, self.character, tuple(requests), tuple(events),
@@ -441,6 +446,12 @@ class Fighter:
             reason = self._refusal()
             if reason is not None:
                 events.append(self._ack(cmd, False, reason))
+            elif not self.striking and self.follow and self.params.approach_s > 0 and not self._in_reach(name):
+                # out of reach: step in first (the strike starts when in reach, or at the deadline)
+                if self._approach is not None:
+                    events.append(self._ack(self._approach[0], False, "waiting strike replaced by a newer one"))
+                self._approach = (cmd, t + self.params.approach_s)
+                events.append(self._ack(cmd, True, approach=True, distance_m=round(self._distance() or 0.0, 6)))
             elif self.striking:
                 if self._queued is not None:
                     events.append(self._ack(self._queued, False, "queued strike replaced by a newer one"))
@@ -491,6 +502,27 @@ class Fighter:
         if cmd.argument in self.names:
             return self.names.index(cmd.argument)
         return f"unknown character {cmd.argument!r}; known: {', '.join(self.names)}"
+
+    def _in_reach(self, kind: str) -> bool:
+        """The head is within the distance band of strike ``kind`` (see :func:`limb_band`)."""
+        if self._head is None:
+            return False
+        band = limb_band(self.reach, kind, self._head[1], self.params)
+        distance = self._distance() or 0.0
+        return band is not None and band[0] - 1e-9 <= distance <= band[1] + 1e-9
+
+    def _release_approach(self, t: float, events, requests) -> None:
+        """Start the strike waiting for the step in once in reach (or at its deadline)."""
+        if self._approach is None or self.striking:
+            return
+        cmd, deadline = self._approach
+        reason = self._refusal()
+        if reason is not None:
+            self._approach = None
+            events.append(self._ack(cmd, False, f"waiting strike dropped: {reason}"))
+        elif self._in_reach(cmd.name) or t >= deadline or self.state is not FighterState.STEP_FORWARD:
+            self._approach = None
+            self._start_strike(t, cmd, events, requests)
 
     def _start_strike(self, t: float, cmd: BusCommand, events, requests) -> None:
         kind = cmd.name

@@ -259,7 +259,30 @@ def test_tracking_lost_holds_guard_and_reacquired_resumes(reaches):
     assert names(out) == ["tracking_reacquired"] and out.events[0].fields["lost_s"] == pytest.approx(1.0)
     assert out.events[0].fields["first"] is False and out.state is FighterState.STEP_FORWARD
     out = f.update(6.2, Head(far), [cmd("left_punch")])
-    assert len(out.requests) == 1
+    assert len(out.requests) == 1 or out.events[-1].fields.get("approach") is True
+
+
+def test_a_strike_out_of_reach_waits_for_the_step_in(reaches):
+    """Follow mode: a strike commanded while the fighter is still stepping in starts once the
+    head is in the kind's reach (or after approach_s); fixed mode strikes at once."""
+    f = Fighter(reaches, "man", start_position=(0.0, 0.0, -1.5))
+    out = f.update(0.0, Head(HEAD), [cmd("right_punch")])
+    (ack,) = [e for e in out.events if e.name == "command"]
+    assert ack.fields["accepted"] and ack.fields["approach"] is True and out.requests == ()
+    started = None
+    for t in np.arange(DT, 3.0, DT):
+        out = f.update(float(t), Head(HEAD))
+        if out.requests:
+            started = (float(t), out.requests[0])
+            break
+    assert started is not None and started[0] <= FighterParams().approach_s + DT
+    t, req = started
+    assert req.limb == "right_hand" and (req.in_reach or t >= FighterParams().approach_s)
+    # fixed mode does not step: the strike goes at once, in reach or not
+    g = Fighter(reaches, "man", start_position=(0.0, 0.0, -1.5))
+    g.update(0.0, Head(HEAD), [cmd("toggle_follow")])
+    out = g.update(0.1, Head(HEAD), [cmd("right_punch")])
+    assert len(out.requests) == 1 and out.requests[0].in_reach is False
 
 
 def test_lost_mid_strike_lets_it_play_out(reaches):
