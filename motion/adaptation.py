@@ -75,6 +75,9 @@ BALANCE_RADIUS_M = 0.12
 BALANCE_SPEED = 0.4        # m/s at most for the balance shift of the pelvis
 RISE_MAX = 0.3             # the kick's rise/shift of the body moves the support hip this much of its leg at most
 GROUP_LIMITS_DEG = {"clavicle": 25.0, "spine": 30.0, "pelvis": 25.0, "pelvis_kick": 40.0}
+_GROUP_LIMITS = {k: math.radians(v) for k, v in GROUP_LIMITS_DEG.items()}
+GROUP_RATE = 7.0           # rad/s: a body group's angle changes at most this fast (a 40 degree lean in 0.1 s)
+RISE_SPEED = 3.0           # m/s: the kick's rise changes at most this fast
 
 # offsets in a row with CHAIN_VERTICES spine and neck vertices
 _I = 21 + 6 * CHAIN_VERTICES
@@ -394,6 +397,41 @@ def _blend_swivels(out, a, b, w, ma=None, mb=None):
         c, sn = _cos(t), _sin(t)
         mo[k] = (c * rx + sn * qx, c * ry + sn * qy, c * rz + sn * qz)
     return mo
+
+
+_ARC_SINE = 0.2
+_ARC_SINE2 = _ARC_SINE * _ARC_SINE
+"""Cross-faded limb axes further apart than twice this (sine of the angle, about 24 degrees)
+turn on the great-circle arc (see :meth:`Adapter._crossfade`), nearer than this (11.5 degrees)
+they blend linearly (which differs from the arc by at most 0.5% of the limb's length), and in
+between the arc takes over smoothly."""
+
+
+def _carry(src, dst, m):
+    """Direction ``m`` turned by the smallest rotation taking axis ``src`` onto axis ``dst``."""
+    sx, sy, sz = src
+    dx, dy, dz = dst
+    ns2, nd2 = sx * sx + sy * sy + sz * sz, dx * dx + dy * dy + dz * dz
+    dot = sx * dx + sy * dy + sz * dz
+    if dot > 0.0 and dot * dot > 0.99 * ns2 * nd2:     # under 6 degrees: a projection does as well
+        return m
+    ns, nd = _sqrt(ns2), _sqrt(nd2)
+    if ns <= 1e-12 or nd <= 1e-12:
+        return m
+    kx, ky, kz = sy * dz - sz * dy, sz * dx - sx * dz, sx * dy - sy * dx
+    sn = _sqrt(kx * kx + ky * ky + kz * kz)
+    if sn <= 1e-9 * ns * nd:
+        return m
+    c = (sx * dx + sy * dy + sz * dz) / (ns * nd)
+    return _turn(kx / sn, ky / sn, kz / sn, c, sn / (ns * nd), m)
+
+
+def _turn(kx, ky, kz, c, s, v):
+    """``v`` rotated about unit ``k`` by the angle of cosine ``c`` and sine ``s`` (Rodrigues)."""
+    vx, vy, vz = v
+    d = (kx * vx + ky * vy + kz * vz) * (1.0 - c)
+    return (vx * c + (ky * vz - kz * vy) * s + kx * d, vy * c + (kz * vx - kx * vz) * s + ky * d,
+            vz * c + (kx * vy - ky * vx) * s + kz * d)
 
 
 def _bend_sine(a: float, b: float, length: float) -> float:
@@ -737,6 +775,7 @@ class Adapter:
         self._offset_mid = []
         self._fade = 1.0                 # progress of the cross-fade (1: done)
         self._fade_time = 0.0
+        self._fade_turn = [None] * 4     # per limb: the last frame's swivel difference of the cross-fade
         self._last_src = None
         self._last_out = None
         self._last_pos = None            # joint positions of the last output
@@ -745,6 +784,8 @@ class Adapter:
         self._body_now: Body | None = None
         self._shift = (0.0, 0.0)
         self._dt = 1 / 120
+        self._gstate: dict = {}          # body group -> (angle, world axis) of the last frame (rate limit)
+        self._rise_prev = None           # the kick's rise of the last frame (world displacement, m)
         fx, fz = facing
         n = math.hypot(fx, fz) or 1.0
         self.layer = self._guard_layer(origin, (fx / n, fz / n))
@@ -848,6 +889,7 @@ class Adapter:
             st.approach = self._plan_approach(st, layer, prepared.path, clip.fps, st.approach)
         st.rate = clip_time / st.approach
         self.strike_state = st
+        self._gstate, self._rise_prev = {}, None
 
     def _plan_approach(self, st: _Strike, layer: _Layer, path, fps: float, approach: float) -> float:
         """The approach time (s, at least ``approach``) for which the strike limb's joints stay
@@ -950,6 +992,7 @@ class Adapter:
                 mo, ms = middle_direction(k, out[i:i + 3], out[sw]), middle_direction(k, src[i:i + 3], src[sw])
                 self._offset_mid.append(None if mo is None or ms is None else ik.sub(mo, ms))
             self._fade, self._fade_time = 0.0, duration
+            self._fade_turn = [None] * 4
         else:
             self._prev, self._fade = None, 1.0
         self.layer = layer
@@ -973,6 +1016,7 @@ class Adapter:
             r = _smooth(_bend_sine(a, b, (a + b) * _sqrt(x * x + y * y + z * z)) / SWIVEL_TRUST_SINE)
             mp = self._last_mid(k) if r < 1.0 and last is not None else None
             if mp is not None:      # a straight source limb's swivel is noise (see _apply_limb)
+                mp = _carry(last[i:i + 3], old[i:i + 3], mp)
                 m = (r * m[0] + (1.0 - r) * mp[0], r * m[1] + (1.0 - r) * mp[1], r * m[2] + (1.0 - r) * mp[2])
             old[sw], old_m[k] = _swivel_mid(k, old[i], old[i + 1], old[i + 2], m, src[sw])
         return old, old_m
@@ -999,6 +1043,7 @@ class Adapter:
         body = self._body_now or self.body
         la, lb = body.limb_a, body.limb_b
         offm = self._offset_mid
+        turns = self._fade_turn
         pi, atan2 = math.pi, math.atan2
         mo = [_UNK, _UNK, _UNK, _UNK]
         for k in range(4):
@@ -1026,6 +1071,9 @@ class Adapter:
                     if t < 1.0:
                         mp = self._last_mid(k)
                         if mp is not None:
+                            # the last output's elbow or knee, turned from its axis onto the
+                            # carried one (a projection flips it beyond a quarter turn)
+                            mp = _carry(last[i:i + 3], (ox, oy, oz), mp)
                             r = t * t * (3.0 - 2.0 * t) if t > 0.0 else 0.0
                             q = 1.0 - r
                             mx, my, mz = r * mx + q * mp[0], r * my + q * mp[1], r * mz + q * mp[2]
@@ -1045,6 +1093,40 @@ class Adapter:
             mbk = src_m[k]
             if mbk is _UNK:
                 mbk = _mid(k, src[i], src[i + 1], src[i + 2], src[s])
+            # the limb turns on the great-circle arc from the carried axis to the clip's (its
+            # length blends linearly), and the elbow or knee directions turn with it: a linear
+            # blend of two axes far apart (an arm reaching up, the guard's pointing down) would
+            # pass near zero length, where the elbow whips round
+            bx, by, bz = src[i], src[i + 1], src[i + 2]
+            na2, nb2 = ox * ox + oy * oy + oz * oz, bx * bx + by * by + bz * bz
+            kx, ky, kz = oy * bz - oz * by, oz * bx - ox * bz, ox * by - oy * bx
+            if kx * kx + ky * ky + kz * kz > _ARC_SINE2 * na2 * nb2 and na2 > 1e-24 and nb2 > 1e-24:
+                na, nb = _sqrt(na2), _sqrt(nb2)
+                ax_, ay_, az_ = ox / na, oy / na, oz / na
+                bx, by, bz = bx / nb, by / nb, bz / nb
+                kx, ky, kz = ay_ * bz - az_ * by, az_ * bx - ax_ * bz, ax_ * by - ay_ * bx
+                sn = _sqrt(kx * kx + ky * ky + kz * kz)
+                if sn > _ARC_SINE:
+                    kx, ky, kz = kx / sn, ky / sn, kz / sn
+                    th = math.atan2(sn, ax_ * bx + ay_ * by + az_ * bz)
+                    t1 = w * th
+                    c1, s1 = _cos(t1), _sin(t1)
+                    length = u * na + w * nb
+                    ex, ey, ez = ky * az_ - kz * ay_, kz * ax_ - kx * az_, kx * ay_ - ky * ax_    # k x a
+                    # between _ARC_SINE and twice it the arc takes over from the linear blend smoothly
+                    h = (sn - _ARC_SINE) / _ARC_SINE
+                    h = 1.0 if h >= 1.0 else h * h * (3.0 - 2.0 * h)
+                    g = 1.0 - h
+                    out[i] = g * out[i] + h * length * (c1 * ax_ + s1 * ex)
+                    out[i + 1] = g * out[i + 1] + h * length * (c1 * ay_ + s1 * ey)
+                    out[i + 2] = g * out[i + 2] + h * length * (c1 * az_ + s1 * ez)
+                    if mak is not None:
+                        m2 = _turn(kx, ky, kz, c1, s1, mak)
+                        mak = m2 if h >= 1.0 else (g * mak[0] + h * m2[0], g * mak[1] + h * m2[1], g * mak[2] + h * m2[2])
+                    if mbk is not None:
+                        t2 = t1 - th
+                        m2 = _turn(kx, ky, kz, _cos(t2), _sin(t2), mbk)
+                        mbk = m2 if h >= 1.0 else (g * mbk[0] + h * m2[0], g * mbk[1] + h * m2[1], g * mbk[2] + h * m2[2])
             x, y, z = out[i], out[i + 1], out[i + 2]
             n = _sqrt(x * x + y * y + z * z)
             fallback = n <= 1e-12 or mak is None or mbk is None
@@ -1059,7 +1141,12 @@ class Adapter:
                 out[s] = old_sw + w * ((src[s] - old_sw + pi) % _TWO_PI - pi)
                 continue
             ta = atan2(ya, xa)
-            t = out[s] = ta + w * ((atan2(yb, xb) - ta + pi) % _TWO_PI - pi)
+            d = (atan2(yb, xb) - ta + pi) % _TWO_PI - pi
+            dp = turns[k]
+            if dp is not None and abs(d - dp) > pi:     # keep turning the way it turned (no flip at a half turn)
+                d += _TWO_PI if dp > d else -_TWO_PI
+            turns[k] = d
+            t = out[s] = ta + w * d
             c, sn = _cos(t), _sin(t)
             mo[k] = (c * rx + sn * qx, c * ry + sn * qy, c * rz + sn * qz)
         return out, mo
@@ -1143,7 +1230,7 @@ class Adapter:
             w = self._weight(st, layer)
             if hit_now:
                 target = st.target
-            elif w > 0.0:
+            elif w > 0.0 or self._gstate or self._rise_prev is not None:     # a lean still unwinding
                 target = self._limb_target(st, layer, body, pos, p, drop, w)
             if target is not None:
                 pos, reached, groups = self._reach(body, row, pos, st, target)
@@ -1184,6 +1271,7 @@ class Adapter:
             guard = self._guard_layer(origin, root_axes(last[3:12]))
             self._transition(guard, max(remaining, 1e-3))
             self.strike_state = None
+            self._gstate, self._rise_prev = {}, None
 
     def _weight(self, st: _Strike, layer: _Layer) -> float:
         f = layer.frame
@@ -1360,20 +1448,34 @@ class Adapter:
         root_joint = p[f"{side}_shoulder"] if limb < 2 else p[f"{side}_hip"]
         a, b = body.limb_a[limb], body.limb_b[limb]
         n, reached, _ = ik.limb_reach(pos[root_joint], self._limb_frame(row, limb), target, a, b)
-        if reached:
+        gs = self._gstate
+        if reached and not gs and self._rise_prev is None:
             return self._apply_limb(body, row, pos, limb, n), True, ()
-        # hybrid CCD over body groups
-        limits = {k: math.radians(v) for k, v in GROUP_LIMITS_DEG.items()}
+        # hybrid CCD over body groups, each group's angle within GROUP_RATE of the last frame's
+        # (it grows at most that fast, and unwinds no faster about the axis it had)
+        rate = GROUP_RATE * self._dt
+        lim = _GROUP_LIMITS
         if limb < 2:
-            groups = [ik.Group("clavicle", pos[p[f"{side}_clavicle"]], limits["clavicle"]),
-                      ik.Group("spine", pos[p["spine_base"]], limits["spine"]),
-                      ik.Group("pelvis", pos[p["pelvis"]], limits["pelvis"])]
+            names = (("clavicle", p[f"{side}_clavicle"], lim["clavicle"]), ("spine", p["spine_base"], lim["spine"]),
+                     ("pelvis", p["pelvis"], lim["pelvis"]))
         else:
-            other = ("right", "left")[limb % 2]
-            groups = [ik.Group("pelvis", pos[p[f"{other}_hip"]], limits["pelvis_kick"])]
+            names = (("pelvis", p[("right_hip", "left_hip")[limb % 2]], lim["pelvis_kick"]),)
+        groups = []
+        for name, joint, limit in names:
+            prev = gs.get(name)
+            if prev is None:
+                groups.append(ik.Group(name, pos[joint], min(limit, rate)))
+            else:
+                groups.append(ik.Group(name, pos[joint], min(limit, prev[0] + rate), prev[0] - rate, prev[1]))
         carried = {"root": pos[p["pelvis"]]}
         reach = ik.REACH * (a + b)
         _, _, _ = ik.reach_with_groups(pos[root_joint], target, reach, groups, carried)
+        gs.clear()
+        for g in groups:
+            x, y, z = g.spin
+            t = _sqrt(x * x + y * y + z * z)
+            if t > 1e-6:
+                gs[g.name] = (t, (x / t, y / t, z / t))
         used = tuple(g.name for g in groups if g.used > 0)
         ankles = {k: pos[p[f"{x}_ankle"]] for k, x in ((2, "left"), (3, "right")) if k != limb}
         if used:
@@ -1400,23 +1502,38 @@ class Adapter:
         v = ik.sub(target, hip)
         dist = ik.norm(v)
         miss = dist - reach
-        if miss <= 1e-9:
-            return pos, False
-        u = (v[0] / dist, v[1] / dist, v[2] / dist)
         k = 5 - limb
         sh = pos[p[("left_hip", "right_hip")[k - 2]]]
         ankle = ankles[k]
         ls_reach = ik.REACH * (body.limb_a[k] + body.limb_b[k])
-        # the support hip goes where the kick wants it, projected back onto the support leg's
-        # reach about its (planted) ankle; at most RISE_MAX of the support leg
-        t = min(miss, RISE_MAX * ls_reach)
-        gx, gy, gz = sh[0] + u[0] * t - ankle[0], sh[1] + u[1] * t - ankle[1], sh[2] + u[2] * t - ankle[2]
-        g = math.sqrt(gx * gx + gy * gy + gz * gz)
-        if g > ls_reach:
-            gx, gy, gz = gx * ls_reach / g, gy * ls_reach / g, gz * ls_reach / g
-        dx, dy, dz = ankle[0] + gx - sh[0], ankle[1] + gy - sh[1], ankle[2] + gz - sh[2]
+        if miss > 1e-9:
+            u = (v[0] / dist, v[1] / dist, v[2] / dist)
+            # the support hip goes where the kick wants it, projected back onto the support leg's
+            # reach about its (planted) ankle; at most RISE_MAX of the support leg
+            t = min(miss, RISE_MAX * ls_reach)
+            gx, gy, gz = sh[0] + u[0] * t - ankle[0], sh[1] + u[1] * t - ankle[1], sh[2] + u[2] * t - ankle[2]
+            g = math.sqrt(gx * gx + gy * gy + gz * gz)
+            if g > ls_reach:
+                gx, gy, gz = gx * ls_reach / g, gy * ls_reach / g, gz * ls_reach / g
+            dx, dy, dz = ankle[0] + gx - sh[0], ankle[1] + gy - sh[1], ankle[2] + gz - sh[2]
+        else:
+            dx = dy = dz = 0.0
+        # within RISE_SPEED of the last frame's rise (it grows and settles at a bounded speed)
+        px, py, pz = self._rise_prev or (0.0, 0.0, 0.0)
+        ex, ey, ez = dx - px, dy - py, dz - pz
+        e = math.sqrt(ex * ex + ey * ey + ez * ez)
+        step = RISE_SPEED * self._dt
+        if e > step:
+            dx, dy, dz = px + ex * step / e, py + ey * step / e, pz + ez * step / e
+            gx, gy, gz = sh[0] + dx - ankle[0], sh[1] + dy - ankle[1], sh[2] + dz - ankle[2]
+            g = math.sqrt(gx * gx + gy * gy + gz * gz)
+            if g > ls_reach:
+                gx, gy, gz = gx * ls_reach / g, gy * ls_reach / g, gz * ls_reach / g
+                dx, dy, dz = ankle[0] + gx - sh[0], ankle[1] + gy - sh[1], ankle[2] + gz - sh[2]
         if dx * dx + dy * dy + dz * dz < 1e-18:
+            self._rise_prev = None
             return pos, False
+        self._rise_prev = (dx, dy, dz)
         ls = body.leg_scale
         row[0] += dx / ls
         row[1] += dy / ls

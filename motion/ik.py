@@ -129,14 +129,21 @@ def limb_reach(p0, frame, target, a: float, b: float):
 
 class Group:
     """One body group of the hybrid solver: a name, its pivot (world), its angle limit (rad) and
-    its depth (0 the most distal); ``used`` accumulates the angle spent across passes."""
+    its depth (0 the most distal); ``used`` accumulates the angle spent across passes.
 
-    __slots__ = ("name", "pivot", "limit", "used", "rotation")
+    ``floor`` and ``axis`` (optional): the group turns at least ``floor`` rad about the unit world
+    ``axis`` before the descent starts (the caller's rate limit: a group that leaned last frame
+    unwinds at a bounded speed instead of snapping back); ``spin`` accumulates the group's own
+    steps as a rotation vector (angle times axis, world), from which the caller takes the axis."""
 
-    def __init__(self, name: str, pivot, limit: float):
+    __slots__ = ("name", "pivot", "limit", "used", "rotation", "floor", "axis", "spin")
+
+    def __init__(self, name: str, pivot, limit: float, floor: float = 0.0, axis=None):
         self.name, self.pivot, self.limit = name, pivot, limit
         self.used = 0.0
         self.rotation = IDENTITY   # accumulated world rotation applied at this group
+        self.floor, self.axis = floor, axis
+        self.spin = (0.0, 0.0, 0.0)
 
 
 def _group_step(s, c, x, reach, budget):
@@ -176,6 +183,10 @@ def reach_with_groups(s, target, reach: float, groups: list[Group], carried: dic
     rotations applied at it. Returns ``(s, reached, passes_used)``.
     """
     n = len(groups)
+    for g in range(n):               # the floors first (distal first, as a pass)
+        group = groups[g]
+        if group.floor > 1e-9 and group.axis is not None:
+            s = _turn(groups, g, group.axis, min(group.floor, group.limit), s, carried)
     last = norm(sub(target, s)) - reach
     used_passes = 0
     for _ in range(passes):
@@ -187,17 +198,7 @@ def reach_with_groups(s, target, reach: float, groups: list[Group], carried: dic
             axis, angle = _group_step(s, group.pivot, target, reach, group.limit - group.used)
             if axis is None or angle <= 0.0:
                 continue
-            r = axis_angle(axis, angle)
-            group.used += angle
-            group.rotation = mm(r, group.rotation)
-            c = group.pivot
-            s = rotate_about(s, c, r)
-            for h in range(g):       # the distal groups ride along
-                groups[h].pivot = rotate_about(groups[h].pivot, c, r)
-                groups[h].rotation = mm(r, groups[h].rotation)
-            for name, point in list(carried.items()):
-                if name in _DISTAL_OF[group.name]:
-                    carried[name] = rotate_about(point, c, r)
+            s = _turn(groups, g, axis, angle, s, carried)
         miss = norm(sub(target, s)) - reach
         if miss <= 0.0:
             return s, True, used_passes
@@ -205,6 +206,26 @@ def reach_with_groups(s, target, reach: float, groups: list[Group], carried: dic
             break
         last = miss
     return s, norm(sub(target, s)) <= reach, used_passes
+
+
+def _turn(groups, g, axis, angle, s, carried):
+    """Rotate group ``g`` by ``angle`` about unit ``axis`` (through its pivot), carrying ``s``,
+    the distal groups and the ``carried`` points; returns the new ``s``."""
+    r = axis_angle(axis, angle)
+    group = groups[g]
+    group.used += angle
+    group.rotation = mm(r, group.rotation)
+    sp = group.spin
+    group.spin = (sp[0] + angle * axis[0], sp[1] + angle * axis[1], sp[2] + angle * axis[2])
+    c = group.pivot
+    s = rotate_about(s, c, r)
+    for h in range(g):       # the distal groups ride along
+        groups[h].pivot = rotate_about(groups[h].pivot, c, r)
+        groups[h].rotation = mm(r, groups[h].rotation)
+    for name, point in list(carried.items()):
+        if name in _DISTAL_OF[group.name]:
+            carried[name] = rotate_about(point, c, r)
+    return s
 
 
 # what each group's rotation carries (points of ``carried`` by name)

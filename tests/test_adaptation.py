@@ -401,6 +401,34 @@ def test_every_character_is_continuous_through_a_switch_to_tall_mid_strike(world
     assert _max_step(poses) < STEP_BOUND_M
 
 
+# A switch down mid-strike (frame 20) to a smaller character: the target (the bigger
+# character's head height) may become unreachable, the body groups and the kick's rise then
+# lean in at GROUP_RATE and RISE_SPEED at most, and the cross-fade to the guard turns the limb
+# on its arc. The hit may then miss (the body cannot reach), but no joint jumps.
+# measured (worst step, m) on the cases still over the bound:
+_SWITCH_DOWN_XFAIL = {
+    ("child", "woman", "right_kick", 1): (0.306, "the right knee in the blend-out: the guard placed "
+                                          "far in front of the planted back foot, the pelvis drops to the floor"),
+    ("child", "tall", "right_punch", 2): (0.137, "the right elbow at the hit"),
+    ("short-legs", "woman", "right_kick", 1): (0.256, "the right knee in the blend-out (as for the child)"),
+    ("short-legs", "tall", "right_punch", 0): (0.121, "the right elbow in the recovery"),
+}
+_SWITCH_DOWN_CASES = [(to, n, k, i) for to in ("child", "short-legs") for n, k, i in _GRID_CASES if n != to]
+
+
+@pytest.mark.parametrize("to,name,kind,i", [
+    pytest.param(to, n, k, i, marks=pytest.mark.xfail(strict=True, reason=(
+        f"measured {_SWITCH_DOWN_XFAIL[(to, n, k, i)][0]:.3f} m, {_SWITCH_DOWN_XFAIL[(to, n, k, i)][1]}"))
+        if (to, n, k, i) in _SWITCH_DOWN_XFAIL else ())
+    for to, n, k, i in _SWITCH_DOWN_CASES], ids=[f"{to}-{n}-{k}-{i}" for to, n, k, i in _SWITCH_DOWN_CASES])
+def test_every_character_is_continuous_through_a_switch_down_mid_strike(world, to, name, kind, i):
+    ad, _, poses = _grid_case(world, name, kind, i, switch=to)
+    assert ad.body.character.name == to
+    assert len(ad.hits) == 1
+    assert all(np.isfinite(p.array()).all() for p in poses)
+    assert _max_step(poses) < STEP_BOUND_M
+
+
 def test_the_grid_covers_a_30_fps_clip(world):
     """The left punches of the grid are answered (among others) by 30 fps clips, so the tests
     above cover the interpolated playback of a 30 fps clip at 120 Hz."""
