@@ -88,6 +88,9 @@ _UNITS = [ROW_CLAVICLE, ROW_CLAVICLE + 3, ROW_HAND, ROW_HAND + 3, ROW_FOOT, ROW_
           ROW_TOE, ROW_TOE + 3, ROW_HEAD_TOP]
 _PRIMARY = ((0.0, -1.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, 1.0))   # as motion.mirep
 _FALLBACK = ((0.0, 0.0, -1.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0))
+# (both written out in Adapter._crossfade)
+assert _PRIMARY[0] == _PRIMARY[1] == (0.0, -1.0, 0.0) and _PRIMARY[2] == _PRIMARY[3] == (0.0, 0.0, 1.0)
+assert _FALLBACK[0] == _FALLBACK[1] == (0.0, 0.0, -1.0) and _FALLBACK[2] == _FALLBACK[3] == (0.0, 1.0, 0.0)
 _LIMB_OF_KIND = {"left_punch": 0, "right_punch": 1, "left_kick": 2, "right_kick": 3}
 GUARD_LOOP_OVERLAP_S = 0.25
 """A looping guard clip's last this many seconds (at most a third of it) continue past its
@@ -405,33 +408,34 @@ _ARC_SINE2 = _ARC_SINE * _ARC_SINE
 turn on the great-circle arc (see :meth:`Adapter._crossfade`), nearer than this (11.5 degrees)
 they blend linearly (which differs from the arc by at most 0.5% of the limb's length), and in
 between the arc takes over smoothly."""
+_INV_ARC_SINE = 1.0 / _ARC_SINE
+_ARC_COS2 = 1.0 - _ARC_SINE2
 
 
 def _carry(src, dst, m):
-    """Direction ``m`` turned by the smallest rotation taking axis ``src`` onto axis ``dst``."""
+    """Direction ``m`` turned by the smallest rotation taking axis ``src`` onto axis ``dst``
+    (inlined in :meth:`Adapter._crossfade`)."""
     sx, sy, sz = src
     dx, dy, dz = dst
     ns2, nd2 = sx * sx + sy * sy + sz * sz, dx * dx + dy * dy + dz * dz
     dot = sx * dx + sy * dy + sz * dz
     if dot > 0.0 and dot * dot > 0.99 * ns2 * nd2:     # under 6 degrees: a projection does as well
         return m
-    ns, nd = _sqrt(ns2), _sqrt(nd2)
-    if ns <= 1e-12 or nd <= 1e-12:
+    if ns2 <= 1e-24 or nd2 <= 1e-24:
         return m
+    # Rodrigues about k = src x dst unnormalized: cos = dot / (|src| |dst|), and
+    # sin / |k| = 1 / (|src| |dst|)
     kx, ky, kz = sy * dz - sz * dy, sz * dx - sx * dz, sx * dy - sy * dx
-    sn = _sqrt(kx * kx + ky * ky + kz * kz)
-    if sn <= 1e-9 * ns * nd:
+    kk = kx * kx + ky * ky + kz * kz
+    nn2 = ns2 * nd2
+    if kk <= 1e-18 * nn2:
         return m
-    c = (sx * dx + sy * dy + sz * dz) / (ns * nd)
-    return _turn(kx / sn, ky / sn, kz / sn, c, sn / (ns * nd), m)
-
-
-def _turn(kx, ky, kz, c, s, v):
-    """``v`` rotated about unit ``k`` by the angle of cosine ``c`` and sine ``s`` (Rodrigues)."""
-    vx, vy, vz = v
-    d = (kx * vx + ky * vy + kz * vz) * (1.0 - c)
-    return (vx * c + (ky * vz - kz * vy) * s + kx * d, vy * c + (kz * vx - kx * vz) * s + ky * d,
-            vz * c + (kx * vy - ky * vx) * s + kz * d)
+    inv = 1.0 / _sqrt(nn2)
+    c = dot * inv
+    vx, vy, vz = m
+    d = (kx * vx + ky * vy + kz * vz) * (1.0 - c) / kk
+    return (vx * c + (ky * vz - kz * vy) * inv + kx * d, vy * c + (kz * vx - kx * vz) * inv + ky * d,
+            vz * c + (kx * vy - ky * vx) * inv + kz * d)
 
 
 def _bend_sine(a: float, b: float, length: float) -> float:
@@ -1032,8 +1036,16 @@ class Adapter:
         u = 1.0 - w
         off = self._offset
         out = [u * (x + o) + w * y for x, o, y in zip(prev, off, src)]
-        out[3:12] = _orthonormal(out[3:12])
-        out[12:21] = _orthonormal(out[12:21])
+        for b in (3, 12):                # _orthonormal of both frames, in place
+            yx, yy, yz = out[b + 1], out[b + 4], out[b + 7]
+            n = _sqrt(yx * yx + yy * yy + yz * yz) or 1.0
+            yx, yy, yz = yx / n, yy / n, yz / n
+            xx, xy, xz = out[b], out[b + 3], out[b + 6]
+            d = xx * yx + xy * yy + xz * yz
+            xx, xy, xz = xx - d * yx, xy - d * yy, xz - d * yz
+            n = _sqrt(xx * xx + xy * xy + xz * xz) or 1.0
+            xx, xy, xz = xx / n, xy / n, xz / n
+            out[b:b + 9] = xx, yx, xy * yz - xz * yy, xy, yy, xz * yx - xx * yz, xz, yz, xx * yy - xy * yx
         for i in _UNITS:
             x, y, z = out[i], out[i + 1], out[i + 2]
             n = _sqrt(x * x + y * y + z * z)
@@ -1050,6 +1062,7 @@ class Adapter:
             i, s = ROW_LIMB + 3 * k, ROW_SWIVEL + k
             x, y, z = prev[i], prev[i + 1], prev[i + 2]
             ox, oy, oz = x + off[i], y + off[i + 1], z + off[i + 2]
+            na2 = ox * ox + oy * oy + oz * oz
             # the carried row's middle direction (as _carried) and, lazily, its swivel
             m, dm = prev_m[k], offm[k]
             if m is _UNK:
@@ -1072,18 +1085,31 @@ class Adapter:
                         mp = self._last_mid(k)
                         if mp is not None:
                             # the last output's elbow or knee, turned from its axis onto the
-                            # carried one (a projection flips it beyond a quarter turn)
-                            mp = _carry(last[i:i + 3], (ox, oy, oz), mp)
+                            # carried one (a projection flips it beyond a quarter turn); the
+                            # test of _carry first, inlined (axes under 6 degrees apart keep it)
+                            # (_carry, inlined)
+                            lx, ly, lz = last[i], last[i + 1], last[i + 2]
+                            vx, vy, vz = mp
+                            ns2 = lx * lx + ly * ly + lz * lz
+                            dot = lx * ox + ly * oy + lz * oz
+                            if (dot <= 0.0 or dot * dot <= 0.99 * ns2 * na2) and ns2 > 1e-24 and na2 > 1e-24:
+                                kx, ky, kz = ly * oz - lz * oy, lz * ox - lx * oz, lx * oy - ly * ox
+                                kk = kx * kx + ky * ky + kz * kz
+                                nn2 = ns2 * na2
+                                if kk > 1e-18 * nn2:
+                                    sk = 1.0 / _sqrt(nn2)
+                                    c = dot * sk
+                                    d = (kx * vx + ky * vy + kz * vz) * (1.0 - c) / kk
+                                    vx, vy, vz = (vx * c + (ky * vz - kz * vy) * sk + kx * d,
+                                                  vy * c + (kz * vx - kx * vz) * sk + ky * d,
+                                                  vz * c + (kx * vy - ky * vx) * sk + kz * d)
                             r = t * t * (3.0 - 2.0 * t) if t > 0.0 else 0.0
                             q = 1.0 - r
-                            mx, my, mz = r * mx + q * mp[0], r * my + q * mp[1], r * mz + q * mp[2]
-                m = (mx, my, mz)
-                on = _sqrt(ox * ox + oy * oy + oz * oz)
+                            mx, my, mz = r * mx + q * vx, r * my + q * vy, r * mz + q * vz
                 mak = None
-                if on > 1e-12:
-                    ux, uy, uz = ox / on, oy / on, oz / on
-                    d = mx * ux + my * uy + mz * uz
-                    ex, ey, ez = mx - d * ux, my - d * uy, mz - d * uz
+                if na2 > 1e-24:              # m's part perpendicular to the carried axis
+                    d = (mx * ox + my * oy + mz * oz) / na2
+                    ex, ey, ez = mx - d * ox, my - d * oy, mz - d * oz
                     en = _sqrt(ex * ex + ey * ey + ez * ez)
                     if en >= 1e-6:
                         mak = (ex / en, ey / en, ez / en)
@@ -1098,46 +1124,98 @@ class Adapter:
             # blend of two axes far apart (an arm reaching up, the guard's pointing down) would
             # pass near zero length, where the elbow whips round
             bx, by, bz = src[i], src[i + 1], src[i + 2]
-            na2, nb2 = ox * ox + oy * oy + oz * oz, bx * bx + by * by + bz * bz
-            kx, ky, kz = oy * bz - oz * by, oz * bx - ox * bz, ox * by - oy * bx
-            if kx * kx + ky * ky + kz * kz > _ARC_SINE2 * na2 * nb2 and na2 > 1e-24 and nb2 > 1e-24:
+            nb2 = bx * bx + by * by + bz * bz
+            dot = ox * bx + oy * by + oz * bz
+            # the angle's sine over _ARC_SINE (its cosine under _ARC_COS2) first: no cross
+            # product, sqrt or trig for axes nearer than that
+            if (dot <= 0.0 or dot * dot < _ARC_COS2 * na2 * nb2) and na2 > 1e-24 and nb2 > 1e-24:
+                kx, ky, kz = oy * bz - oz * by, oz * bx - ox * bz, ox * by - oy * bx
+                kn = _sqrt(kx * kx + ky * ky + kz * kz)
                 na, nb = _sqrt(na2), _sqrt(nb2)
-                ax_, ay_, az_ = ox / na, oy / na, oz / na
-                bx, by, bz = bx / nb, by / nb, bz / nb
-                kx, ky, kz = ay_ * bz - az_ * by, az_ * bx - ax_ * bz, ax_ * by - ay_ * bx
-                sn = _sqrt(kx * kx + ky * ky + kz * kz)
-                if sn > _ARC_SINE:
-                    kx, ky, kz = kx / sn, ky / sn, kz / sn
-                    th = math.atan2(sn, ax_ * bx + ay_ * by + az_ * bz)
-                    t1 = w * th
-                    c1, s1 = _cos(t1), _sin(t1)
-                    length = u * na + w * nb
-                    ex, ey, ez = ky * az_ - kz * ay_, kz * ax_ - kx * az_, kx * ay_ - ky * ax_    # k x a
-                    # between _ARC_SINE and twice it the arc takes over from the linear blend smoothly
-                    h = (sn - _ARC_SINE) / _ARC_SINE
-                    h = 1.0 if h >= 1.0 else h * h * (3.0 - 2.0 * h)
-                    g = 1.0 - h
-                    out[i] = g * out[i] + h * length * (c1 * ax_ + s1 * ex)
-                    out[i + 1] = g * out[i + 1] + h * length * (c1 * ay_ + s1 * ey)
-                    out[i + 2] = g * out[i + 2] + h * length * (c1 * az_ + s1 * ez)
+                nab = na * nb
+                sn, cs = kn / nab, dot / nab                  # sine and cosine of the angle
+                t1 = w * atan2(kn, dot)
+                c1, s1 = _cos(t1), _sin(t1)
+                # the arc's point (slerp of the unit axes, the length blended linearly) as
+                # pa a + pb b: cos t1 a^ + sin t1 (k^ x a^), where k^ x a^ = (b^ - cs a^) / sn
+                q = s1 / sn
+                f = u * na + w * nb
+                pa, pb = f * (c1 - q * cs) / na, f * q / nb
+                # the elbow or knee directions turn about k^ = k / kn (Rodrigues, inlined): the
+                # old one by t1, the new one by t1 - th
+                ik_ = 1.0 / kn
+                ik2 = ik_ * ik_
+                c2, s2 = c1 * cs + s1 * sn, s1 * cs - c1 * sn     # cos, sin of t1 - th
+                # between _ARC_SINE and twice it the arc takes over from the linear blend smoothly
+                h = (sn - _ARC_SINE) * _INV_ARC_SINE
+                if h >= 1.0:
+                    out[i] = pa * ox + pb * bx
+                    out[i + 1] = pa * oy + pb * by
+                    out[i + 2] = pa * oz + pb * bz
                     if mak is not None:
-                        m2 = _turn(kx, ky, kz, c1, s1, mak)
-                        mak = m2 if h >= 1.0 else (g * mak[0] + h * m2[0], g * mak[1] + h * m2[1], g * mak[2] + h * m2[2])
+                        vx, vy, vz = mak
+                        sk = s1 * ik_
+                        d = (kx * vx + ky * vy + kz * vz) * (1.0 - c1) * ik2
+                        mak = (vx * c1 + (ky * vz - kz * vy) * sk + kx * d, vy * c1 + (kz * vx - kx * vz) * sk + ky * d,
+                               vz * c1 + (kx * vy - ky * vx) * sk + kz * d)
                     if mbk is not None:
-                        t2 = t1 - th
-                        m2 = _turn(kx, ky, kz, _cos(t2), _sin(t2), mbk)
-                        mbk = m2 if h >= 1.0 else (g * mbk[0] + h * m2[0], g * mbk[1] + h * m2[1], g * mbk[2] + h * m2[2])
+                        vx, vy, vz = mbk
+                        sk = s2 * ik_
+                        d = (kx * vx + ky * vy + kz * vz) * (1.0 - c2) * ik2
+                        mbk = (vx * c2 + (ky * vz - kz * vy) * sk + kx * d, vy * c2 + (kz * vx - kx * vz) * sk + ky * d,
+                               vz * c2 + (kx * vy - ky * vx) * sk + kz * d)
+                else:
+                    h = h * h * (3.0 - 2.0 * h)
+                    g = 1.0 - h
+                    pa, pb = h * pa, h * pb
+                    out[i] = g * out[i] + pa * ox + pb * bx
+                    out[i + 1] = g * out[i + 1] + pa * oy + pb * by
+                    out[i + 2] = g * out[i + 2] + pa * oz + pb * bz
+                    if mak is not None:
+                        vx, vy, vz = mak
+                        sk = s1 * ik_
+                        d = (kx * vx + ky * vy + kz * vz) * (1.0 - c1) * ik2
+                        mak = (g * vx + h * (vx * c1 + (ky * vz - kz * vy) * sk + kx * d),
+                               g * vy + h * (vy * c1 + (kz * vx - kx * vz) * sk + ky * d),
+                               g * vz + h * (vz * c1 + (kx * vy - ky * vx) * sk + kz * d))
+                    if mbk is not None:
+                        vx, vy, vz = mbk
+                        sk = s2 * ik_
+                        d = (kx * vx + ky * vy + kz * vz) * (1.0 - c2) * ik2
+                        mbk = (g * vx + h * (vx * c2 + (ky * vz - kz * vy) * sk + kx * d),
+                               g * vy + h * (vy * c2 + (kz * vx - kx * vz) * sk + ky * d),
+                               g * vz + h * (vz * c2 + (kx * vy - ky * vx) * sk + kz * d))
             x, y, z = out[i], out[i + 1], out[i + 2]
             n = _sqrt(x * x + y * y + z * z)
             fallback = n <= 1e-12 or mak is None or mbk is None
             if not fallback:
-                rx, ry, rz, qx, qy, qz = _frame_of(k, x / n, y / n, z / n)
-                xa, ya = mak[0] * rx + mak[1] * ry + mak[2] * rz, mak[0] * qx + mak[1] * qy + mak[2] * qz
-                xb, yb = mbk[0] * rx + mbk[1] * ry + mbk[2] * rz, mbk[0] * qx + mbk[1] * qy + mbk[2] * qz
+                # the swivel reference of the blended axis (_frame_of, inlined, with the
+                # references of _PRIMARY and _FALLBACK written out)
+                x, y, z = x / n, y / n, z / n
+                if k < 2:                    # (0, -1, 0), else (0, 0, -1)
+                    px, py, pz = y * x, y * y - 1.0, y * z
+                    n = _sqrt(px * px + py * py + pz * pz)
+                    if n < 0.2:
+                        px, py, pz = z * x, z * y, z * z - 1.0
+                        n = _sqrt(px * px + py * py + pz * pz)
+                else:                        # (0, 0, 1), else (0, 1, 0)
+                    px, py, pz = -z * x, -z * y, 1.0 - z * z
+                    n = _sqrt(px * px + py * py + pz * pz)
+                    if n < 0.2:
+                        px, py, pz = -y * x, 1.0 - y * y, -y * z
+                        n = _sqrt(px * px + py * py + pz * pz)
+                if n <= 1e-12:
+                    n = 1e-12
+                rx, ry, rz = px / n, py / n, pz / n
+                qx, qy, qz = y * rz - z * ry, z * rx - x * rz, x * ry - y * rx
+                vx, vy, vz = mak
+                xa, ya = vx * rx + vy * ry + vz * rz, vx * qx + vy * qy + vz * qz
+                vx, vy, vz = mbk
+                xb, yb = vx * rx + vy * ry + vz * rz, vx * qx + vy * qy + vz * qz
                 fallback = xa * xa + ya * ya < 1e-8 or xb * xb + yb * yb < 1e-8
             if fallback:
                 if old_sw is None:
-                    old_sw = _swivel_mid(k, ox, oy, oz, m, prev[s])[0]
+                    old_sw = _swivel_mid(k, ox, oy, oz, (mx, my, mz), prev[s])[0]
                 out[s] = old_sw + w * ((src[s] - old_sw + pi) % _TWO_PI - pi)
                 continue
             ta = atan2(ya, xa)
