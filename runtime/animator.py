@@ -130,10 +130,9 @@ class Animator:
         """The fighter's actual root in the room (``base ∘ A``)."""
         return compose(self.base, *self.adapter.root_frame())
 
-    @property
-    def strike_over(self) -> bool:
-        """The strike started last has played out (its blend to guard has begun)."""
-        return self.strike_id is not None and self.adapter.strike_state is None
+    def played_out(self, strike_id: int) -> bool:
+        """Strike ``strike_id`` is the one playing and it has played out (its blend to guard began)."""
+        return self.strike_id == strike_id and self.adapter.strike_state is None
 
     def snapshot(self) -> Snapshot:
         """The current pose, root frame and placement, for a search (cheap: one row)."""
@@ -190,10 +189,6 @@ class Animator:
             root_frame = ((o[0], o[2]), (math.sin(yaw), math.cos(yaw)))
         self.adapter.strike_selection(selection, db, mode=mode, root_frame=root_frame, prepared=prepared)
         self.strike_id = strike_id
-
-    def cancel(self) -> None:
-        """Forget the strike number (a search that failed: nothing plays)."""
-        self.strike_id = None
 
     def aim(self, target_room) -> None:
         """Follow mode: the target moved to ``target_room`` (ignored in fixed mode or after the hit)."""

@@ -96,17 +96,6 @@ class SearchWorker:
             done, self._done = self._done, []
         return done
 
-    def wait_idle(self, timeout: float) -> bool:
-        """Block until nothing is queued or running (tests, benchmarks); False on timeout."""
-        deadline = self.clock() + timeout
-        with self._cond:
-            while self._job is not None or self.busy:
-                remaining = deadline - self.clock()
-                if remaining <= 0:
-                    return False
-                self._cond.wait(remaining)
-        return True
-
     def _run(self) -> None:
         while True:
             with self._cond:

@@ -276,7 +276,6 @@ class Session:
             raise SessionError(f"tracker: cannot listen on UDP port {port}: {err}") from None
         self.receiver.start()
         self._threads.append(self.receiver)
-        self.sim_tracker = None
         self.controller = None
         if o.sim:
             self._start_sim(self.receiver.port)
@@ -327,7 +326,6 @@ class Session:
         except (ValueError, FileNotFoundError) as err:
             raise SessionError(f"simulated tracker: {err}") from None
         tracker = SimTracker(motion, config)
-        self.sim_tracker = tracker
         sender = UdpSender("127.0.0.1", port)
         stop = self._stop
 
@@ -362,7 +360,6 @@ class Session:
         self.head_radius = float(self.rig.fighter.head_radius_m)
         self.t0 = self.clock()
         slog = self._open_log()
-        self.slog = slog
         errors: list[str] = []
         self.notes = errors
         renderer = window = None
@@ -424,7 +421,6 @@ class Session:
         thread = threading.Thread(target=self.animator.warm, args=(self.db, names, stop, busy),
                                   name="clip-warm-up", daemon=True)
         thread.start()
-        self._warm_thread = thread
 
     def _facing_yaw(self) -> float:
         """Yaw that faces the rig's head rest position from the fighter's start."""
@@ -439,13 +435,11 @@ class Session:
 
     def _start_inputs(self, restore: list) -> None:
         o = self.options
-        self.key_reader = None
         if o.console:
             from .commands import terminal_key_map_from_rig
             from .console import KeyReader
             reader = KeyReader(self.bus, terminal_key_map_from_rig(self.rig))
             if reader.start():
-                self.key_reader = reader
                 restore.append(reader.stop)
         self.devices = None
         self.trigger = None
@@ -516,6 +510,7 @@ class Session:
     def _loop(self, slog: SessionLog, renderer, window, errors: list[str]) -> SessionResult:
         from .console import StatusBoard
         from .render.hud import HudState
+        from .render.live import eyes_or_rest
         from .search_worker import SearchJob
 
         o = self.options
@@ -531,7 +526,7 @@ class Session:
         latency_ms: list[float] = []
         cmd_latency: list[int] = []
         counts = {"strikes": 0, "hits": 0, "misses": 0}
-        jobs: dict[int, Any] = {}          # strike number -> (frame index of the request, snapshot)
+        jobs: dict[int, Any] = {}          # strike number -> (frame index of the request, snapshot, request)
         last_seq = -1
         prev_out = None
         failed = [None]                    # the strike whose search failed (it recovers next frame)
@@ -621,8 +616,7 @@ class Session:
                 else:
                     animator.place(fighter.root)
                 active = None if prev_out is None else prev_out.strike
-                strike_done = active is not None and (active.strike == failed[0] or (
-                    animator.strike_id == active.strike and animator.adapter.strike_state is None))
+                strike_done = active is not None and (active.strike == failed[0] or animator.played_out(active.strike))
                 out = fighter.update(t, head_state, commands, strike_done=strike_done)
                 prev_out = out
                 for ev in out.events:
@@ -638,7 +632,7 @@ class Session:
                     jobs[req.strike] = (k, snap, req)
                     worker.submit(SearchJob(req, snap, self.characters[req.character], target, self.clock()))
                 for res in worker.poll():
-                    self._selection(res, t, k, out, jobs, animator, fighter, emit, cmd_latency, failed)
+                    self._selection(res, t, k, out, jobs, animator, emit, cmd_latency, failed)
                 if out.strike is not None and fighter.follow and out.target_room is not None:
                     animator.aim(out.target_room)
                 d = self.clock()
@@ -651,7 +645,6 @@ class Session:
                 # ---- render
                 if renderer is not None:
                     try:
-                        from .render.live import eyes_or_rest
                         hud = HudState(frame_ms[-1] if frame_ms else None, head_state.status.value,
                                        out.state.value, animator.character, last_error_m)
                         renderer.draw(frame.positions, frame.parents, animator.character,
@@ -701,7 +694,7 @@ class Session:
         return {"triggers": [[m.event.value, m.code, round(m.requested_s - off, 6),
                               None if m.sent_s is None else round(m.sent_s - off, 6), m.error] for m in markers]}
 
-    def _selection(self, res, t, k, out, jobs, animator, fighter, emit, cmd_latency, failed) -> None:
+    def _selection(self, res, t, k, out, jobs, animator, emit, cmd_latency, failed) -> None:
         req = res.job.request
         if res.superseded:
             emit("selection", t, {"strike": req.strike, "limb": req.limb, "superseded": True})

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -308,7 +309,7 @@ def test_wall_mode_starts_the_controller_and_takes_only_its_datagrams(tmp_path, 
                 th.start()
                 threads.append((th, sender))
                 # a stranger (another loopback address) is not the controller
-                stranger = __import__("socket").socket(2, 2)
+                stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 try:
                     stranger.bind(("127.0.0.2", 0))
                     stranger.sendto(b"fr 1\r\n6dcal 1\r\n", ("127.0.0.1", session.receiver.port))
@@ -334,5 +335,7 @@ def test_wall_mode_starts_the_controller_and_takes_only_its_datagrams(tmp_path, 
     assert [e["first"] for e in log.events("tracking_reacquired")] == [True]
     (hit,) = log.events("hit")
     assert hit["limb"] == "left_hand" and hit["error_m"] <= 0.03
-    if any(sock is not None and th is None for th, sock in threads):
+    stranger_sent = any(sock is not None and th is None for th, sock in threads)
+    assert stranger_sent or not sys.platform.startswith("linux")      # 127.0.0.2 is loopback on Linux
+    if stranger_sent:
         assert stats.rejected_sources >= 1
