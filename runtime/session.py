@@ -40,6 +40,7 @@ a render error) ends the session: it is logged and counted.
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import logging
 import math
@@ -385,6 +386,9 @@ class Session:
             self._start_inputs(restore)
             renderer, window = self._start_render(errors)
             self.window = window
+            # a full collection over the database, the retriever and the bodies stalls a frame for
+            # 30-50 ms: what exists now lives as long as the session, keep the collector off it
+            gc.freeze()
             result = self._loop(slog, renderer, window, errors)
         finally:
             for undo in reversed(restore):
@@ -406,6 +410,7 @@ class Session:
             if window is not None:
                 window.close()
             slog.close()
+            gc.unfreeze()
         return result
 
     def _start_warm_up(self) -> None:
@@ -418,8 +423,12 @@ class Session:
         def busy() -> bool:
             return worker.busy or worker.pending
 
-        thread = threading.Thread(target=self.animator.warm, args=(self.db, names, stop, busy),
-                                  name="clip-warm-up", daemon=True)
+        def warm() -> None:
+            for name in names:
+                self.animator.warm(self.db, [name], stop, busy)
+                gc.freeze()      # the prepared clips are long-lived: out of the collector's reach
+
+        thread = threading.Thread(target=warm, name="clip-warm-up", daemon=True)
         thread.start()
 
     def _facing_yaw(self) -> float:
