@@ -9,9 +9,11 @@ so rows of any actor blend):
    selection's alignment (rotation about Y and floor translation) onto the fighter's root frame
    at request time; it cross-fades (``blend_in`` s, smoothstep) from what was playing, which
    keeps playing during the fade, with the last IK correction riding on it so nothing pops;
-   ``blend_out`` s before the clip ends it cross-fades to the guard pose (idle), placed on the
-   clip's last root frame (or to the idle loop, e.g. :func:`guard_loop`, from its start). Rows blend field by field: positions and polylines linearly, frames
-   linearly then re-orthonormalized, unit vectors re-normalized, swivels on the short arc.
+   ``blend_out`` s before the clip ends it cross-fades to the guard pose (idle; or to the idle
+   loop, e.g. :func:`guard_loop`, from its start), facing the clip's last facing and standing on
+   a planted foot; the other foot then steps onto the guard's stance (``Adapter._walk``). Rows
+   blend field by field: positions and polylines linearly, frames linearly then
+   re-orthonormalized, unit vectors re-normalized, swivels on the short arc.
 2. **retarget**: the row is decoded onto the current character's lengths
    (:class:`~motion.mirep.PoseDecoder`), with **feet**: the clip's foot contacts (detected once
    per strike on the clip retargeted to the character) pin the ankle where it was when the
@@ -78,6 +80,10 @@ GROUP_LIMITS_DEG = {"clavicle": 25.0, "spine": 30.0, "pelvis": 25.0, "pelvis_kic
 _GROUP_LIMITS = {k: math.radians(v) for k, v in GROUP_LIMITS_DEG.items()}
 GROUP_RATE = 7.0           # rad/s: a body group's angle changes at most this fast (a 40 degree lean in 0.1 s)
 RISE_SPEED = 3.0           # m/s: the kick's rise changes at most this fast
+STEP_MIN_M = 0.05          # after a strike a planted foot this far (floor) from its guard spot steps there
+STEP_SPEED = 1.5           # m/s: mean floor speed of that step, lasting STEP_S_MIN to STEP_S_MAX s
+STEP_S_MIN, STEP_S_MAX = 0.2, 0.5
+STEP_LIFT_M = 0.05         # the stepping ankle's lift at mid-step (at most half the step's length)
 
 # offsets in a row with CHAIN_VERTICES spine and neck vertices
 _I = 21 + 6 * CHAIN_VERTICES
@@ -745,6 +751,7 @@ class _Pin:
     point: tuple
     release: float = 0.0   # seconds of easing left (0: held)
     free: bool = False
+    step: tuple | None = None   # (start, end, t0, duration): the pin walks to ``end`` (Adapter._walk)
 
 
 # ----------------------------------------------------------------------------- the adapter
@@ -790,25 +797,57 @@ class Adapter:
         self._dt = 1 / 120
         self._gstate: dict = {}          # body group -> (angle, world axis) of the last frame (rate limit)
         self._rise_prev = None           # the kick's rise of the last frame (world displacement, m)
+        self._spots = None               # after a strike: side -> where the guard's ankle stands (world)
+        self._walking = False            # a foot pin is stepping (see _walk)
         fx, fz = facing
         n = math.hypot(fx, fz) or 1.0
         self.layer = self._guard_layer(origin, (fx / n, fz / n))
 
     # ------------------------------------------------------------------ placement
 
-    def _guard_layer(self, origin, facing) -> _Layer:
+    def _guard_layer(self, origin, facing, anchor_src=None) -> _Layer:
+        """The guard (idle) layer facing ``facing`` with its point ``anchor_src`` (x, z of its
+        first row, normalized by leg length; default its root) at ``origin`` (world x, z)."""
         row = self.guard_rows[0]
         g = root_axes(row[3:12])
         # R = yaw(facing) @ yaw(g)^T: the guard's root frame onto the wanted one
         r = ik.mm(_yaw(*facing), _transpose(_yaw(*g)))
-        return _Layer(self.guard_rows, self.guard_fps, 0, r, (row[0], row[2]), tuple(origin),
+        return _Layer(self.guard_rows, self.guard_fps, 0, r, anchor_src or (row[0], row[2]), tuple(origin),
                       [(True, True)] * len(self.guard_rows), loop=True, mids=self._guard_mids)
+
+    def _guard_on_feet(self, last) -> tuple[_Layer, dict]:
+        """The guard layer to blend out to after a strike whose clip ends on row ``last``
+        (placed), and where the guard's ankles stand (side -> world point).
+
+        The guard faces the clip's last facing and stands on a planted foot: the one that
+        leaves the other foot the shorter step (both planted), the only one, or, with no foot
+        planted, it stands on the clip's last root. Placed on the clip's root instead, the
+        guard's stance would rarely fit where the strike left the feet (a kick that lands
+        forward leaves them a lunge apart): the pinned legs could not reach and the pelvis
+        would sink between them. The other foot then steps to its guard spot (:meth:`_walk`)."""
+        body = self._body_now or self.body
+        ls = body.leg_scale
+        facing = root_axes(last[3:12])
+        src = body.decoder.positions_from_row(list(self.guard_rows[0]), CHAIN_VERTICES, CHAIN_VERTICES)
+        ankles = [src[body.feet[s][0]] for s in (0, 1)]
+        held = {s: p.point for s, p in self._pins.items() if not p.free and p.step is None}
+        best = None
+        for a in held:
+            layer = self._guard_layer((held[a][0], held[a][2]), facing, (ankles[a][0] / ls, ankles[a][2] / ls))
+            spots = _spots_of(layer, ankles, ls)
+            step = max((_floor_dist(spots[b], held[b]) for b in held if b != a), default=0.0)
+            if best is None or step < best[0]:
+                best = (step, layer, spots)
+        if best is None:
+            layer = self._guard_layer((last[0] * ls, last[2] * ls), facing)
+            return layer, _spots_of(layer, ankles, ls)
+        return best[1], best[2]
 
     @property
     def idle(self) -> bool:
         """True when no strike is active, no cross-fade is in progress and no character morph is
         in progress (the fighter holds its guard: it can be re-placed)."""
-        return self.strike_state is None and self._prev is None and self._morph is None
+        return self.strike_state is None and self._prev is None and self._morph is None and not self._walking
 
     def root_frame(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """The fighter's current root frame: floor origin under the pelvis (x, z) and facing (x, z)."""
@@ -894,6 +933,7 @@ class Adapter:
         st.rate = clip_time / st.approach
         self.strike_state = st
         self._gstate, self._rise_prev = {}, None
+        self._spots = None
 
     def _plan_approach(self, st: _Strike, layer: _Layer, path, fps: float, approach: float) -> float:
         """The approach time (s, at least ``approach``) for which the strike limb's joints stay
@@ -1269,11 +1309,7 @@ class Adapter:
             self._fade = min(1.0, self._fade + dt / self._fade_time)
         # foot pins scale with the character about the strike's anchor
         if old_body is not body and abs(old_body.leg_scale - ls) > 0:
-            k = ls / old_body.leg_scale
-            ax, az = layer.anchor_world
-            for pin in self._pins.values():
-                x, y, z = pin.point
-                pin.point = (ax + (x - ax) * k, y * k, az + (z - az) * k)
+            self._scale_feet(ls / old_body.leg_scale, layer.anchor_world)
 
         # 1. sample and blend
         src, src_m = layer.sample_mids(ls)
@@ -1343,10 +1379,8 @@ class Adapter:
             return
         remaining = (layer.last - layer.frame) / layer.fps
         if remaining <= self.blend_out:
-            ls = self.body.leg_scale
-            last = layer.sample(ls, float(layer.last))
-            origin = (last[0] * ls, last[2] * ls)
-            guard = self._guard_layer(origin, root_axes(last[3:12]))
+            last = layer.sample((self._body_now or self.body).leg_scale, float(layer.last))
+            guard, self._spots = self._guard_on_feet(last)
             self._transition(guard, max(remaining, 1e-3))
             self.strike_state = None
             self._gstate, self._rise_prev = {}, None
@@ -1440,7 +1474,56 @@ class Adapter:
                     del self._pins[side]
                 else:
                     out[side] = pin
+        if self._walking or (st is None and self._spots is not None):
+            self._walk(out)
         return out
+
+    def _scale_feet(self, k: float, anchor) -> None:
+        """Foot pins, steps and guard spots scaled by ``k`` about ``anchor`` (world x, z) and the
+        floor, as a morph scales the layers' displacements."""
+        ax, az = anchor
+
+        def scaled(p):
+            return (ax + (p[0] - ax) * k, p[1] * k, az + (p[2] - az) * k)
+
+        for pin in self._pins.values():
+            pin.point = scaled(pin.point)
+            if pin.step is not None:
+                a, b, t0, duration = pin.step
+                pin.step = (scaled(a), scaled(b), t0, duration)
+        if self._spots is not None:
+            self._spots = {side: scaled(p) for side, p in self._spots.items()}
+
+    def _walk(self, pins: dict) -> None:
+        """After a strike, the feet walk onto the guard's stance (:meth:`_guard_on_feet`): with
+        both feet planted, the one farthest from its guard spot steps there if it is more than
+        :data:`STEP_MIN_M` away (one foot at a time); a step under way moves its pin along the
+        floor (smoothstep, at :data:`STEP_SPEED` on average) lifted by up to :data:`STEP_LIFT_M`
+        at mid-step. Once both stand on their spots there is nothing left to walk."""
+        moving = False
+        for pin in self._pins.values():
+            if pin.step is None:
+                continue
+            (x0, y0, z0), (x1, y1, z1), t0, duration = pin.step
+            u = (self.time - t0) / duration
+            if u >= 1.0:
+                pin.point, pin.step = (x1, y1, z1), None
+                continue
+            moving = True
+            s = _smooth(u)
+            lift = min(STEP_LIFT_M, 0.5 * math.hypot(x1 - x0, z1 - z0)) * math.sin(math.pi * u)
+            pin.point = (x0 + s * (x1 - x0), y0 + s * (y1 - y0) + lift, z0 + s * (z1 - z0))
+        self._walking = moving
+        spots = self._spots
+        if moving or spots is None or self.strike_state is not None or len(pins) < 2 or any(p.free for p in pins.values()):
+            return
+        far, side = max((_floor_dist(spots[side], pin.point), side) for side, pin in pins.items())
+        if far <= STEP_MIN_M:
+            self._spots = None
+            return
+        pin = pins[side]
+        pin.step = (pin.point, spots[side], self.time, min(STEP_S_MAX, max(STEP_S_MIN, far / STEP_SPEED)))
+        self._walking = True
 
     def _pelvis_drop(self, body: Body, pos, pins) -> float:
         drop = 0.0
@@ -1649,7 +1732,7 @@ class Adapter:
         and the shift moves towards it at a bounded speed. The change takes effect from the next
         frame on (it rides on that frame's row for free; a lag of one frame of a few mm/frame),
         and waits when it would cost a strike its reach."""
-        supports = [pin.point for pin in pins.values() if not pin.free]
+        supports = [pin.point for pin in pins.values() if not pin.free and pin.step is None]
         bx, bz = self._shift
         cx, cy, cz = ik.center_of_mass(pos, body.mass)
         wx, wz = ik.balance_shift((cx - bx, cy, cz - bz), supports, BALANCE_RADIUS_M)
@@ -1687,6 +1770,23 @@ class Adapter:
 
 def _transpose(m):
     return (m[0], m[3], m[6], m[1], m[4], m[7], m[2], m[5], m[8])
+
+
+def _spots_of(layer: _Layer, ankles, ls: float) -> dict:
+    """Where ``layer`` puts the ankles ``ankles`` (per side, decoded from its first row at leg
+    scale ``ls``, the row's own frame): side -> world point (floor placement as
+    :meth:`_Layer.sample_mids`, height as decoded)."""
+    m, (ax, az), (ox, oz) = layer.yaw, layer.anchor_src, layer.anchor_world
+    out = {}
+    for side, (x, y, z) in enumerate(ankles):
+        dx, dz = x - ax * ls, z - az * ls
+        out[side] = (ox + m[0] * dx + m[2] * dz, y, oz + m[6] * dx + m[8] * dz)
+    return out
+
+
+def _floor_dist(p, q) -> float:
+    """Distance of two points on the floor (x, z), m."""
+    return math.hypot(p[0] - q[0], p[2] - q[2])
 
 
 __all__ = ["Adapter", "Body", "Pose", "HitEvent", "PreparedClip", "guard_loop", "blend_rows", "rows_of", "unpack", "resample_chain",

@@ -162,19 +162,19 @@ def test_every_kind_is_continuous_through_blend_in_out_and_switch(world, kind, s
 def test_planted_feet_slide_less_than_1cm_during_the_strike(world, kind):
     held = []
 
-    def watch(ad, k):
-        held.append({side: pin for side, pin in ad._pins.items() if not pin.free})
+    def watch(ad, k):      # planted: held, not releasing, not stepping (after the strike, see below)
+        held.append({side: (pin, pin.point) for side, pin in ad._pins.items() if not pin.free and pin.step is None})
 
     ad, _, poses = run_strike(world, "man", kind, CONTINUITY_TARGETS[kind], on_frame=watch)
     p = ad.body.points
     worst = 0.0
-    held.append({side: pin for side, pin in ad._pins.items() if not pin.free})
+    watch(ad, len(poses))
     for k in range(len(poses)):      # held[k]: before frame k, held[k + 1]: after it
-        for side, pin in held[k + 1].items():
-            if held[k].get(side) is pin:            # planted through the whole frame
+        for side, (pin, point) in held[k + 1].items():
+            if held[k].get(side, (None,))[0] is pin:     # planted through the whole frame
                 name = ("left", "right")[side]
                 a = poses[k].positions[p[f"{name}_ankle"]]
-                worst = max(worst, math.dist(a, pin.point))
+                worst = max(worst, math.dist(a, point))
     assert worst < 0.01
 
 
@@ -382,11 +382,34 @@ def _grid_case(world, name, kind, i, switch=None):
     return ad, sel, poses
 
 
+def _settle(ad, poses, frames=120):
+    """Step ``ad`` on until it is idle (its feet walked back onto the guard's stance)."""
+    for _ in range(frames):
+        if ad.idle:
+            break
+        poses.append(ad.step(DT))
+    return poses
+
+
+def _guard_pelvis_height(world, name):
+    _, chars, _, guard = world
+    ad = Adapter(chars[name], guard)
+    pose = ad.step(DT)
+    return pose.positions[ad.body.points["pelvis"]][1]
+
+
 @pytest.mark.parametrize("name,kind,i", _GRID_CASES, ids=[f"{n}-{k}-{i}" for n, k, i in _GRID_CASES])
 def test_every_character_is_continuous_over_its_grid(world, name, kind, i):
+    """... and settles back into its guard afterwards: the feet step onto the guard's stance
+    (a kick that lands forward leaves them a lunge apart), the pelvis at the guard's height
+    (it used to sink by up to 0.38 leg lengths between feet the guard could not reach)."""
     ad, _, poses = _grid_case(world, name, kind, i)
     assert len(ad.hits) == 1 and ad.hits[0].error < 0.01
+    _settle(ad, poses)
+    assert ad.idle
     assert _max_step(poses) < STEP_BOUND_M
+    pelvis = poses[-1].positions[ad.body.points["pelvis"]][1]
+    assert abs(pelvis - _guard_pelvis_height(world, name)) < 0.02
 
 
 @pytest.mark.parametrize("name,kind,i", [
@@ -396,7 +419,8 @@ def test_every_character_is_continuous_over_its_grid(world, name, kind, i):
     for n, k, i in _GRID_CASES if n != "tall"], ids=[f"{n}-{k}-{i}" for n, k, i in _GRID_CASES if n != "tall"])
 def test_every_character_is_continuous_through_a_switch_to_tall_mid_strike(world, name, kind, i):
     ad, _, poses = _grid_case(world, name, kind, i, switch="tall")
-    assert ad.body.character.name == "tall"
+    _settle(ad, poses)
+    assert ad.body.character.name == "tall" and ad.idle
     assert all(np.isfinite(p.array()).all() for p in poses)
     assert _max_step(poses) < STEP_BOUND_M
 
@@ -407,10 +431,7 @@ def test_every_character_is_continuous_through_a_switch_to_tall_mid_strike(world
 # on its arc. The hit may then miss (the body cannot reach), but no joint jumps.
 # measured (worst step, m) on the cases still over the bound:
 _SWITCH_DOWN_XFAIL = {
-    ("child", "woman", "right_kick", 1): (0.306, "the right knee in the blend-out: the guard placed "
-                                          "far in front of the planted back foot, the pelvis drops to the floor"),
     ("child", "tall", "right_punch", 2): (0.137, "the right elbow at the hit"),
-    ("short-legs", "woman", "right_kick", 1): (0.256, "the right knee in the blend-out (as for the child)"),
     ("short-legs", "tall", "right_punch", 0): (0.121, "the right elbow in the recovery"),
 }
 _SWITCH_DOWN_CASES = [(to, n, k, i) for to in ("child", "short-legs") for n, k, i in _GRID_CASES if n != to]
@@ -423,7 +444,8 @@ _SWITCH_DOWN_CASES = [(to, n, k, i) for to in ("child", "short-legs") for n, k, 
     for to, n, k, i in _SWITCH_DOWN_CASES], ids=[f"{to}-{n}-{k}-{i}" for to, n, k, i in _SWITCH_DOWN_CASES])
 def test_every_character_is_continuous_through_a_switch_down_mid_strike(world, to, name, kind, i):
     ad, _, poses = _grid_case(world, name, kind, i, switch=to)
-    assert ad.body.character.name == to
+    _settle(ad, poses)
+    assert ad.body.character.name == to and ad.idle
     assert len(ad.hits) == 1
     assert all(np.isfinite(p.array()).all() for p in poses)
     assert _max_step(poses) < STEP_BOUND_M
