@@ -32,7 +32,8 @@ so rows of any actor blend):
 4. **IK on the mixed representation** (:mod:`motion.ik`): analytic limb when it reaches;
    otherwise body groups (arm: clavicle, spine, pelvis lean; leg: pelvis lean about the support
    hip) rotated by the hybrid CCD, written back into the clavicle, chest, spine and pelvis
-   fields; then the limb again. Then **balance**: if the centre of mass leaves a disc of
+   fields; then the limb again, its elbow or knee moving at ``MIDDLE_JOINT_SPEED`` at most
+   (near full extension it would otherwise snap straight). Then **balance**: if the centre of mass leaves a disc of
    ``BALANCE_RADIUS_M`` around the support (pinned feet) the pelvis shifts horizontally back
    at ``BALANCE_SPEED`` at most (only if the limb still reaches), from the next frame's row on.
 5. **character switch**: :meth:`Adapter.switch_character` morphs the decoder's lengths over
@@ -80,6 +81,7 @@ GROUP_LIMITS_DEG = {"clavicle": 25.0, "spine": 30.0, "pelvis": 25.0, "pelvis_kic
 _GROUP_LIMITS = {k: math.radians(v) for k, v in GROUP_LIMITS_DEG.items()}
 GROUP_RATE = 7.0           # rad/s: a body group's angle changes at most this fast (a 40 degree lean in 0.1 s)
 RISE_SPEED = 3.0           # m/s: the kick's rise changes at most this fast
+MIDDLE_JOINT_SPEED = 13.8  # m/s: the strike limb's elbow or knee at most (0.115 m per 1/120 s frame)
 STEP_MIN_M = 0.05          # after a strike a planted foot this far (floor) from its guard spot steps there
 STEP_SPEED = 1.5           # m/s: mean floor speed of that step, lasting STEP_S_MIN to STEP_S_MAX s
 STEP_S_MIN, STEP_S_MAX = 0.2, 0.5
@@ -1611,7 +1613,7 @@ class Adapter:
         n, reached, _ = ik.limb_reach(pos[root_joint], self._limb_frame(row, limb), target, a, b)
         gs = self._gstate
         if reached and not gs and self._rise_prev is None:
-            return self._apply_limb(body, row, pos, limb, n), True, ()
+            return self._strike_limb(body, row, pos, limb, n, True, ())
         # hybrid CCD over body groups, each group's angle within GROUP_RATE of the last frame's
         # (it grows at most that fast, and unwinds no faster about the axis it had)
         rate = GROUP_RATE * self._dt
@@ -1652,7 +1654,46 @@ class Adapter:
             if rose:
                 used += ("rise",)
         n, reached, _ = ik.limb_reach(pos[root_joint], self._limb_frame(row, limb), target, a, b)
-        return self._apply_limb(body, row, pos, limb, n), reached, used
+        return self._strike_limb(body, row, pos, limb, n, reached, used)
+
+    def _strike_limb(self, body: Body, row, pos, limb: int, n, reached: bool, used):
+        """:meth:`_apply_limb` for the strike limb, its elbow or knee moving at most
+        :data:`MIDDLE_JOINT_SPEED`: near full extension the middle joint moves without bound for
+        a limb that straightens (or bends) at a finite rate, so a strike stretched onto a target
+        beyond the clip's own reach (a target set for a bigger character, a switch mid-strike)
+        would snap straight in one frame. The limb's length then changes from the last frame's
+        only as far as that speed allows (bisection on the length, the direction kept); the
+        strike misses by what is left. Returns ``(pos, reached, used)`` as :meth:`_reach`."""
+        pos = self._apply_limb(body, row, pos, limb, n)
+        last = self._last_pos
+        if last is None:
+            return pos, reached, used
+        j0, j1 = body.limb_joints[limb][:2]
+        lim = MIDDLE_JOINT_SPEED * self._dt
+        mid, q = pos[j1], last[j1]
+        if (mid[0] - q[0]) ** 2 + (mid[1] - q[1]) ** 2 + (mid[2] - q[2]) ** 2 <= lim * lim:
+            return pos, reached, used
+        md = self._rm[limb]
+        i = ROW_LIMB + 3 * limb
+        old = self._last_out
+        l0 = _sqrt(old[i] ** 2 + old[i + 1] ** 2 + old[i + 2] ** 2)
+        nx, ny, nz = n
+        l1 = _sqrt(nx * nx + ny * ny + nz * nz)
+        if type(md) is not tuple or l1 <= 1e-9:
+            return pos, reached, used
+        frame = ik.mm(row[3:12], row[12:21]) if limb < 2 else row[3:12]
+        lengths, p0 = body.decoder.limbs[limb], pos[j0]
+        lo, hi = 0.0, 1.0
+        for _ in range(8):
+            s = 0.5 * (lo + hi)
+            k = (l0 + s * (l1 - l0)) / l1
+            mid = _limb_joints(lengths, p0, frame, nx * k, ny * k, nz * k, md)[0]
+            if (mid[0] - q[0]) ** 2 + (mid[1] - q[1]) ** 2 + (mid[2] - q[2]) ** 2 <= lim * lim:
+                lo = s
+            else:
+                hi = s
+        k = (l0 + lo * (l1 - l0)) / l1
+        return self._apply_limb(body, row, pos, limb, (nx * k, ny * k, nz * k)), False, used
 
     def _rise(self, body: Body, row, pos, limb: int, target, reach: float, ankles):
         """The last group of a kick: the body above the legs translates towards the target

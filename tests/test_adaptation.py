@@ -366,8 +366,6 @@ def test_a_prepared_clip_plays_exactly_as_one_prepared_at_the_command(world):
 # "tall" (whose strikes, as measured, stay under 0.105 m).
 _EVERY = ("child", "woman", "man", "tall", "long-arms", "short-legs")
 _GRID_CASES = [(name, kind, i) for name in _EVERY for kind in KINDS for i in range(4)]
-# measured (worst step, m) on the cases still over the bound:
-_SWITCH_XFAIL = {("child", "right_punch", 1): 0.123}
 
 
 def _grid_case(world, name, kind, i, switch=None):
@@ -412,11 +410,10 @@ def test_every_character_is_continuous_over_its_grid(world, name, kind, i):
     assert abs(pelvis - _guard_pelvis_height(world, name)) < 0.02
 
 
-@pytest.mark.parametrize("name,kind,i", [
-    pytest.param(n, k, i, marks=pytest.mark.xfail(strict=True, reason=(
-        f"measured {_SWITCH_XFAIL[(n, k, i)]:.3f} m, the right elbow in the recovery, the child "
-        "grown to tall mid-strike")) if (n, k, i) in _SWITCH_XFAIL else ())
-    for n, k, i in _GRID_CASES if n != "tall"], ids=[f"{n}-{k}-{i}" for n, k, i in _GRID_CASES if n != "tall"])
+_TO_TALL = [(n, k, i) for n, k, i in _GRID_CASES if n != "tall"]
+
+
+@pytest.mark.parametrize("name,kind,i", _TO_TALL, ids=[f"{n}-{k}-{i}" for n, k, i in _TO_TALL])
 def test_every_character_is_continuous_through_a_switch_to_tall_mid_strike(world, name, kind, i):
     ad, _, poses = _grid_case(world, name, kind, i, switch="tall")
     _settle(ad, poses)
@@ -428,20 +425,16 @@ def test_every_character_is_continuous_through_a_switch_to_tall_mid_strike(world
 # A switch down mid-strike (frame 20) to a smaller character: the target (the bigger
 # character's head height) may become unreachable, the body groups and the kick's rise then
 # lean in at GROUP_RATE and RISE_SPEED at most, and the cross-fade to the guard turns the limb
-# on its arc. The hit may then miss (the body cannot reach), but no joint jumps.
-# measured (worst step, m) on the cases still over the bound:
-_SWITCH_DOWN_XFAIL = {
-    ("child", "tall", "right_punch", 2): (0.137, "the right elbow at the hit"),
-    ("short-legs", "tall", "right_punch", 0): (0.121, "the right elbow in the recovery"),
-}
+# on its arc, the strike limb's elbow or knee moves at MIDDLE_JOINT_SPEED at most (a limb
+# stretched onto a target beyond its reach would snap straight in a frame: 0.137 m for the tall
+# right punch switched to the child), and after the strike the feet step onto the guard's stance
+# (the guard, placed on the clip's last root, once stood 0.64 m ahead of the planted foot of the
+# woman's right kick switched to the child: the pelvis sank to the floor, 0.306 m in a frame).
+# The hit may then miss (the body cannot reach), but no joint jumps.
 _SWITCH_DOWN_CASES = [(to, n, k, i) for to in ("child", "short-legs") for n, k, i in _GRID_CASES if n != to]
 
 
-@pytest.mark.parametrize("to,name,kind,i", [
-    pytest.param(to, n, k, i, marks=pytest.mark.xfail(strict=True, reason=(
-        f"measured {_SWITCH_DOWN_XFAIL[(to, n, k, i)][0]:.3f} m, {_SWITCH_DOWN_XFAIL[(to, n, k, i)][1]}"))
-        if (to, n, k, i) in _SWITCH_DOWN_XFAIL else ())
-    for to, n, k, i in _SWITCH_DOWN_CASES], ids=[f"{to}-{n}-{k}-{i}" for to, n, k, i in _SWITCH_DOWN_CASES])
+@pytest.mark.parametrize("to,name,kind,i", _SWITCH_DOWN_CASES, ids=[f"{to}-{n}-{k}-{i}" for to, n, k, i in _SWITCH_DOWN_CASES])
 def test_every_character_is_continuous_through_a_switch_down_mid_strike(world, to, name, kind, i):
     ad, _, poses = _grid_case(world, name, kind, i, switch=to)
     _settle(ad, poses)
