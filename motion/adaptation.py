@@ -73,6 +73,9 @@ MORPH_S = 0.4
 FOOT_RELEASE_S = 0.1
 _PIN_TOL2 = 1e-4 ** 2      # a planted ankle this near its pin (squared, m^2) is not re-solved
 SWIVEL_TRUST_SINE = 0.35   # a source limb bent less than this (sine at its root) has a noisy swivel
+_TRUST_COS2 = (1.0 - SWIVEL_TRUST_SINE ** 2) * (1.0 - 1e-9)
+"""Only a limb whose bend cosine squared is over this (a margin below the exact bound) can have
+a sine under :data:`SWIVEL_TRUST_SINE`: the cheap test before the square root."""
 FOOT_LOW_M = 0.06          # a contact pins only a foot whose lowest point is this near the floor
 BALANCE_RADIUS_M = 0.12
 BALANCE_SPEED = 0.4        # m/s at most for the balance shift of the pelvis
@@ -96,10 +99,13 @@ _UNITS = [ROW_CLAVICLE, ROW_CLAVICLE + 3, ROW_HAND, ROW_HAND + 3, ROW_FOOT, ROW_
           ROW_TOE, ROW_TOE + 3, ROW_HEAD_TOP]
 _PRIMARY = ((0.0, -1.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, 1.0))   # as motion.mirep
 _FALLBACK = ((0.0, 0.0, -1.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0))
-# (both written out in Adapter._crossfade)
+# (both written out in _frame_of and Adapter._crossfade)
 assert _PRIMARY[0] == _PRIMARY[1] == (0.0, -1.0, 0.0) and _PRIMARY[2] == _PRIMARY[3] == (0.0, 0.0, 1.0)
 assert _FALLBACK[0] == _FALLBACK[1] == (0.0, 0.0, -1.0) and _FALLBACK[2] == _FALLBACK[3] == (0.0, 1.0, 0.0)
 _LIMB_OF_KIND = {"left_punch": 0, "right_punch": 1, "left_kick": 2, "right_kick": 3}
+_LIMB_FIELDS = tuple((k, ROW_LIMB + 3 * k, ROW_LIMB + 3 * k + 1, ROW_LIMB + 3 * k + 2, ROW_SWIVEL + k)
+                     for k in range(4))
+"""Per limb ``k``: ``(k, x, y, z, swivel)``, the row offsets of its axis and of its swivel."""
 GUARD_LOOP_OVERLAP_S = 0.25
 """A looping guard clip's last this many seconds (at most a third of it) continue past its
 period and are cross-faded into its first frames at the wrap (see :func:`guard_loop`)."""
@@ -195,19 +201,28 @@ def unpack(rows, fps: float = 120.0) -> MIClip:
     return MIClip(root, pelvis, chest, spine, neck, clavicle, limb_n, swivel, hand, foot, toe, head_top, fps)
 
 
-def _orthonormal(m):
-    """Nearest-ish rotation to a row-major 3x3 whose columns are X, Y, Z: Y kept, X made
-    perpendicular, Z = X x Y."""
-    yx, yy, yz = m[1], m[4], m[7]
-    n = math.sqrt(yx * yx + yy * yy + yz * yz) or 1.0
-    yx, yy, yz = yx / n, yy / n, yz / n
-    xx, xy, xz = m[0], m[3], m[6]
-    d = xx * yx + xy * yy + xz * yz
-    xx, xy, xz = xx - d * yx, xy - d * yy, xz - d * yz
-    n = math.sqrt(xx * xx + xy * xy + xz * xz) or 1.0
-    xx, xy, xz = xx / n, xy / n, xz / n
-    zx, zy, zz = xy * yz - xz * yy, xz * yx - xx * yz, xx * yy - xy * yx
-    return [xx, yx, zx, xy, yy, zy, xz, yz, zz]
+_UNIT_XYZ = tuple((i, i + 1, i + 2) for i in _UNITS)
+
+
+def _renormalize(out: list) -> None:
+    """A row blended linearly made a row again, in place: the pelvis and chest frames (row-major
+    3x3, columns X, Y, Z) turned into the nearest-ish rotation (Y kept, X made perpendicular,
+    Z = X x Y) and the unit fields re-normalized."""
+    for b in (3, 12):
+        yx, yy, yz = out[b + 1], out[b + 4], out[b + 7]
+        n = _sqrt(yx * yx + yy * yy + yz * yz) or 1.0
+        yx, yy, yz = yx / n, yy / n, yz / n
+        xx, xy, xz = out[b], out[b + 3], out[b + 6]
+        d = xx * yx + xy * yy + xz * yz
+        xx, xy, xz = xx - d * yx, xy - d * yy, xz - d * yz
+        n = _sqrt(xx * xx + xy * xy + xz * xz) or 1.0
+        xx, xy, xz = xx / n, xy / n, xz / n
+        out[b:b + 9] = xx, yx, xy * yz - xz * yy, xy, yy, xz * yx - xx * yz, xz, yz, xx * yy - xy * yx
+    for i, j, k in _UNIT_XYZ:
+        x, y, z = out[i], out[j], out[k]
+        n = _sqrt(x * x + y * y + z * z)
+        if n > 1e-9:
+            out[i], out[j], out[k] = x / n, y / n, z / n
 
 
 def blend_rows(a: list, b: list, w: float, ma=None, mb=None) -> list:
@@ -225,28 +240,27 @@ def _blend(a, b, w, ma=None, mb=None):
         return list(b), (mb or _UNK4)
     u = 1.0 - w
     out = [u * x + w * y for x, y in zip(a, b)]
-    out[3:12] = _orthonormal(out[3:12])
-    out[12:21] = _orthonormal(out[12:21])
-    for i in _UNITS:
-        x, y, z = out[i], out[i + 1], out[i + 2]
-        n = _sqrt(x * x + y * y + z * z)
-        if n > 1e-9:
-            out[i], out[i + 1], out[i + 2] = x / n, y / n, z / n
+    _renormalize(out)
     return out, _blend_swivels(out, a, b, w, ma, mb)
 
 
 def _frame_of(k, ux, uy, uz):
     """Swivel reference of unit limb axis ``u`` (as :func:`motion.mirep.limb_decode`), flat:
-    ``(rx, ry, rz, qx, qy, qz)`` with ``q = u x r``."""
-    rx, ry, rz = _PRIMARY[k]
-    d = rx * ux + ry * uy + rz * uz
-    px, py, pz = rx - d * ux, ry - d * uy, rz - d * uz
-    n = _sqrt(px * px + py * py + pz * pz)
-    if n < 0.2:
-        rx, ry, rz = _FALLBACK[k]
-        d = rx * ux + ry * uy + rz * uz
-        px, py, pz = rx - d * ux, ry - d * uy, rz - d * uz
+    ``(rx, ry, rz, qx, qy, qz)`` with ``q = u x r``. The reference ``r`` is the part of
+    :data:`_PRIMARY` (or :data:`_FALLBACK`) perpendicular to ``u``, ``r - (r . u) u``, written
+    out for those axis-aligned references (the same floats, without the products by 0 and 1)."""
+    if k < 2:                    # (0, -1, 0), else (0, 0, -1)
+        px, py, pz = uy * ux, uy * uy - 1.0, uy * uz
         n = _sqrt(px * px + py * py + pz * pz)
+        if n < 0.2:
+            px, py, pz = uz * ux, uz * uy, uz * uz - 1.0
+            n = _sqrt(px * px + py * py + pz * pz)
+    else:                        # (0, 0, 1), else (0, 1, 0)
+        px, py, pz = -uz * ux, -uz * uy, 1.0 - uz * uz
+        n = _sqrt(px * px + py * py + pz * pz)
+        if n < 0.2:
+            px, py, pz = -uy * ux, 1.0 - uy * uy, -uy * uz
+            n = _sqrt(px * px + py * py + pz * pz)
     if n <= 1e-12:
         n = 1e-12
     px, py, pz = px / n, py / n, pz / n
@@ -389,17 +403,22 @@ def _blend_swivels(out, a, b, w, ma=None, mb=None):
     pi = math.pi
     atan2 = math.atan2
     mo = [_UNK, _UNK, _UNK, _UNK]
-    for k in range(4):
-        i, s = ROW_LIMB + 3 * k, ROW_SWIVEL + k
-        x, y, z = out[i], out[i + 1], out[i + 2]
+    for k, i, i1, i2, s in _LIMB_FIELDS:
+        x, y, z = out[i], out[i1], out[i2]
         n = _sqrt(x * x + y * y + z * z)
-        mak, mbk = _mid_of(ma, k, a), _mid_of(mb, k, b)
+        mak, mbk = ma[k], mb[k]
+        if mak is _UNK:
+            mak = _mid(k, a[i], a[i1], a[i2], a[s])
+        if mbk is _UNK:
+            mbk = _mid(k, b[i], b[i1], b[i2], b[s])
         if n <= 1e-12 or mak is None or mbk is None:
             out[s] = a[s] + w * ((b[s] - a[s] + pi) % _TWO_PI - pi)
             continue
         rx, ry, rz, qx, qy, qz = _frame_of(k, x / n, y / n, z / n)
-        xa, ya = mak[0] * rx + mak[1] * ry + mak[2] * rz, mak[0] * qx + mak[1] * qy + mak[2] * qz
-        xb, yb = mbk[0] * rx + mbk[1] * ry + mbk[2] * rz, mbk[0] * qx + mbk[1] * qy + mbk[2] * qz
+        vx, vy, vz = mak
+        xa, ya = vx * rx + vy * ry + vz * rz, vx * qx + vy * qy + vz * qz
+        vx, vy, vz = mbk
+        xb, yb = vx * rx + vy * ry + vz * rz, vx * qx + vy * qy + vz * qz
         if xa * xa + ya * ya < 1e-8 or xb * xb + yb * yb < 1e-8:
             out[s] = a[s] + w * ((b[s] - a[s] + pi) % _TWO_PI - pi)
             continue
@@ -615,6 +634,7 @@ class _Layer:
         # ``overlap`` frames continue past the period and are cross-faded into its first ones
         self.overlap = _loop_overlap(len(rows), fps) if loop and len(rows) > 1 else 0
         self.period = float(len(rows) - self.overlap)
+        self._held = None                   # (leg scale, placed row, mids) of the held last frame
 
     def mids(self, i):
         m = self._mids[i]
@@ -653,8 +673,13 @@ class _Layer:
 
     def sample_mids(self, ls, frame=None):
         """:meth:`sample` and the row's middle-joint directions (limbs are in their parent frames:
-        the placement does not change them)."""
+        the placement does not change them). A held frame (the last one: a one-frame guard, a
+        clip played out) is placed once per leg scale and handed out as copies (callers change
+        the row they get)."""
         f = self.frame if frame is None else frame
+        held = f >= self.last
+        if held and self._held is not None and self._held[0] == ls:
+            return list(self._held[1]), self._held[2]
         row, mids = self._raw(f)
         if self.overlap and f < self.overlap:     # the wrap: the overlap's end fades into the start
             a, ma = self._raw(min(f + self.period, float(self.last)))
@@ -665,7 +690,14 @@ class _Layer:
         wx = self.anchor_world[0] + m[0] * dx + m[2] * dz
         wz = self.anchor_world[1] + m[6] * dx + m[8] * dz
         row[0], row[1], row[2] = wx / ls, dy / ls, wz / ls
-        row[3:12] = ik.mm(m, row[3:12])
+        # R @ pelvis frame with R a turn about Y (m[1], m[3], m[5], m[7] are 0, m[4] is 1): the
+        # frame's middle row stays, the X and Z rows mix (the products ik.mm would add are zeros)
+        c, s, mc, ms = m[0], m[2], m[8], m[6]
+        x0, x1, x2, _, _, _, z0, z1, z2 = row[3:12]
+        row[3], row[4], row[5] = c * x0 + s * z0, c * x1 + s * z1, c * x2 + s * z2
+        row[9], row[10], row[11] = ms * x0 + mc * z0, ms * x1 + mc * z1, ms * x2 + mc * z2
+        if held:
+            self._held = (ls, list(row), mids)
         return row, mids
 
 
@@ -794,6 +826,7 @@ class Adapter:
         self._last_pos = None            # joint positions of the last output
         self._lmids = None               # middle directions of _last_out (on demand)
         self._rm = [_UNK] * 4            # middle directions of the row being adapted
+        self._chest = (None, None)       # (pelvis and chest fields, chest frame) (see _limb_frame)
         self._body_now: Body | None = None
         self._shift = (0.0, 0.0)
         self._dt = 1 / 120
@@ -1078,21 +1111,7 @@ class Adapter:
         u = 1.0 - w
         off = self._offset
         out = [u * (x + o) + w * y for x, o, y in zip(prev, off, src)]
-        for b in (3, 12):                # _orthonormal of both frames, in place
-            yx, yy, yz = out[b + 1], out[b + 4], out[b + 7]
-            n = _sqrt(yx * yx + yy * yy + yz * yz) or 1.0
-            yx, yy, yz = yx / n, yy / n, yz / n
-            xx, xy, xz = out[b], out[b + 3], out[b + 6]
-            d = xx * yx + xy * yy + xz * yz
-            xx, xy, xz = xx - d * yx, xy - d * yy, xz - d * yz
-            n = _sqrt(xx * xx + xy * xy + xz * xz) or 1.0
-            xx, xy, xz = xx / n, xy / n, xz / n
-            out[b:b + 9] = xx, yx, xy * yz - xz * yy, xy, yy, xz * yx - xx * yz, xz, yz, xx * yy - xy * yx
-        for i in _UNITS:
-            x, y, z = out[i], out[i + 1], out[i + 2]
-            n = _sqrt(x * x + y * y + z * z)
-            if n > 1e-9:
-                out[i], out[i + 1], out[i + 2] = x / n, y / n, z / n
+        _renormalize(out)
         last = self._last_out
         body = self._body_now or self.body
         la, lb = body.limb_a, body.limb_b
@@ -1100,10 +1119,9 @@ class Adapter:
         turns = self._fade_turn
         pi, atan2 = math.pi, math.atan2
         mo = [_UNK, _UNK, _UNK, _UNK]
-        for k in range(4):
-            i, s = ROW_LIMB + 3 * k, ROW_SWIVEL + k
-            x, y, z = prev[i], prev[i + 1], prev[i + 2]
-            ox, oy, oz = x + off[i], y + off[i + 1], z + off[i + 2]
+        for k, i, i1, i2, s in _LIMB_FIELDS:
+            x, y, z = prev[i], prev[i1], prev[i2]
+            ox, oy, oz = x + off[i], y + off[i1], z + off[i2]
             na2 = ox * ox + oy * oy + oz * oz
             # the carried row's middle direction (as _carried) and, lazily, its swivel
             m, dm = prev_m[k], offm[k]
@@ -1118,11 +1136,11 @@ class Adapter:
                 if last is not None:         # inlined _smooth(_bend_sine(...) / SWIVEL_TRUST_SINE)
                     a, b = la[k], lb[k]
                     length = (a + b) * _sqrt(x * x + y * y + z * z)
-                    if length <= 1e-9:
-                        t = 1.0
-                    else:
-                        c = (a * a + length * length - b * b) / (2 * a * length)
-                        t = _sqrt(1.0 - c * c) / SWIVEL_TRUST_SINE if -1.0 < c < 1.0 else 0.0
+                    t = 1.0
+                    if length > 1e-9:
+                        c = (a * a + length * length - b * b) / (2.0 * a * length)
+                        if c * c > _TRUST_COS2:
+                            t = _sqrt(1.0 - c * c) / SWIVEL_TRUST_SINE if -1.0 < c < 1.0 else 0.0
                     if t < 1.0:
                         mp = self._last_mid(k)
                         if mp is not None:
@@ -1130,7 +1148,7 @@ class Adapter:
                             # carried one (a projection flips it beyond a quarter turn); the
                             # test of _carry first, inlined (axes under 6 degrees apart keep it)
                             # (_carry, inlined)
-                            lx, ly, lz = last[i], last[i + 1], last[i + 2]
+                            lx, ly, lz = last[i], last[i1], last[i2]
                             vx, vy, vz = mp
                             ns2 = lx * lx + ly * ly + lz * lz
                             dot = lx * ox + ly * oy + lz * oz
@@ -1160,12 +1178,12 @@ class Adapter:
                     mak = _mid(k, ox, oy, oz, old_sw)
             mbk = src_m[k]
             if mbk is _UNK:
-                mbk = _mid(k, src[i], src[i + 1], src[i + 2], src[s])
+                mbk = _mid(k, src[i], src[i1], src[i2], src[s])
             # the limb turns on the great-circle arc from the carried axis to the clip's (its
             # length blends linearly), and the elbow or knee directions turn with it: a linear
             # blend of two axes far apart (an arm reaching up, the guard's pointing down) would
             # pass near zero length, where the elbow whips round
-            bx, by, bz = src[i], src[i + 1], src[i + 2]
+            bx, by, bz = src[i], src[i1], src[i2]
             nb2 = bx * bx + by * by + bz * bz
             dot = ox * bx + oy * by + oz * bz
             # the angle's sine over _ARC_SINE (its cosine under _ARC_COS2) first: no cross
@@ -1192,8 +1210,8 @@ class Adapter:
                 h = (sn - _ARC_SINE) * _INV_ARC_SINE
                 if h >= 1.0:
                     out[i] = pa * ox + pb * bx
-                    out[i + 1] = pa * oy + pb * by
-                    out[i + 2] = pa * oz + pb * bz
+                    out[i1] = pa * oy + pb * by
+                    out[i2] = pa * oz + pb * bz
                     if mak is not None:
                         vx, vy, vz = mak
                         sk = s1 * ik_
@@ -1211,8 +1229,8 @@ class Adapter:
                     g = 1.0 - h
                     pa, pb = h * pa, h * pb
                     out[i] = g * out[i] + pa * ox + pb * bx
-                    out[i + 1] = g * out[i + 1] + pa * oy + pb * by
-                    out[i + 2] = g * out[i + 2] + pa * oz + pb * bz
+                    out[i1] = g * out[i1] + pa * oy + pb * by
+                    out[i2] = g * out[i2] + pa * oz + pb * bz
                     if mak is not None:
                         vx, vy, vz = mak
                         sk = s1 * ik_
@@ -1227,7 +1245,7 @@ class Adapter:
                         mbk = (g * vx + h * (vx * c2 + (ky * vz - kz * vy) * sk + kx * d),
                                g * vy + h * (vy * c2 + (kz * vx - kx * vz) * sk + ky * d),
                                g * vz + h * (vz * c2 + (kx * vy - ky * vx) * sk + kz * d))
-            x, y, z = out[i], out[i + 1], out[i + 2]
+            x, y, z = out[i], out[i1], out[i2]
             n = _sqrt(x * x + y * y + z * z)
             fallback = n <= 1e-12 or mak is None or mbk is None
             if not fallback:
@@ -1459,14 +1477,12 @@ class Adapter:
             if st is not None and st.limb == 2 + side:
                 self._pins.pop(side, None)
                 continue
-            ankle = pos[j_ankle]
-            low = min(pos[j_toe][1], pos[j_tip][1])
             pin = self._pins.get(side)
             contact = contacts[side]
             if contact and pin is not None and not pin.free:
                 out[side] = pin
-            elif contact and low < FOOT_LOW_M and (pin is None or pin.free):
-                pin = self._pins[side] = _Pin(ankle)
+            elif contact and min(pos[j_toe][1], pos[j_tip][1]) < FOOT_LOW_M and (pin is None or pin.free):
+                pin = self._pins[side] = _Pin(pos[j_ankle])
                 out[side] = pin
             elif pin is not None:
                 if not pin.free:
@@ -1544,8 +1560,16 @@ class Adapter:
         return drop
 
     def _limb_frame(self, row, limb):
-        fp = row[3:12]
-        return ik.mm(fp, row[12:21]) if limb < 2 else tuple(fp)
+        """The parent frame (world) of limb ``limb`` in ``row``: the pelvis frame of a leg, the
+        chest frame (pelvis frame @ chest rotation) of an arm. The arm's reach, its IK and the
+        balance test ask for the same chest frame within a frame: it is kept until the row's
+        frames change (the body groups turn them)."""
+        if limb >= 2:
+            return tuple(row[3:12])
+        frames = row[3:21]
+        if frames != self._chest[0]:
+            self._chest = (frames, ik.mm(frames[:9], frames[9:]))
+        return self._chest[1]
 
     def _last_mid(self, k):
         """Middle-joint direction of limb ``k`` in the last output row (computed once per frame)."""
@@ -1560,9 +1584,8 @@ class Adapter:
     def _apply_limb(self, body: Body, row, pos, limb: int, n) -> dict:
         """Write limb ``limb``'s normalized vector ``n`` into ``row`` and move its joints in ``pos``
         (in place; returned for convenience)."""
-        i = ROW_LIMB + 3 * limb
-        sw = ROW_SWIVEL + limb
-        x, y, z = row[i], row[i + 1], row[i + 2]
+        _, i, i1, i2, sw = _LIMB_FIELDS[limb]
+        x, y, z = row[i], row[i1], row[i2]
         m = self._rm[limb]
         if m is _UNK:
             m = _mid(limb, x, y, z, row[sw])
@@ -1572,11 +1595,11 @@ class Adapter:
             # (inlined _smooth(_bend_sine(...) / SWIVEL_TRUST_SINE))
             a, b = body.limb_a[limb], body.limb_b[limb]
             length = (a + b) * _sqrt(x * x + y * y + z * z)
-            if length <= 1e-9:
-                t = 1.0
-            else:
-                c = (a * a + length * length - b * b) / (2 * a * length)
-                t = _sqrt(1.0 - c * c) / SWIVEL_TRUST_SINE if -1.0 < c < 1.0 else 0.0
+            t = 1.0
+            if length > 1e-9:
+                c = (a * a + length * length - b * b) / (2.0 * a * length)
+                if c * c > _TRUST_COS2:
+                    t = _sqrt(1.0 - c * c) / SWIVEL_TRUST_SINE if -1.0 < c < 1.0 else 0.0
             if t < 1.0:
                 mp = self._last_mid(limb)
                 if mp is not None:
@@ -1587,21 +1610,22 @@ class Adapter:
         s, md = _swivel_mid(limb, nx, ny, nz, m, row[sw])
         self._rm[limb] = md
         row[sw] = s
-        row[i], row[i + 1], row[i + 2] = nx, ny, nz
+        row[i], row[i1], row[i2] = nx, ny, nz
         j0, j1, j2, j3, tip = body.limb_joints[limb]
-        frame = ik.mm(row[3:12], row[12:21]) if limb < 2 else row[3:12]
+        frame = self._limb_frame(row, limb) if limb < 2 else row[3:12]
         if md is _UNK:
             mid, end = body.decoder._limb(limb, pos[j0], frame, nx, ny, nz, s)
         else:
             mid, end = _limb_joints(body.decoder.limbs[limb], pos[j0], frame, nx, ny, nz, md)
-        old = pos[j2]
-        dx, dy, dz = end[0] - old[0], end[1] - old[1], end[2] - old[2]
+        ex, ey, ez = end
+        ox, oy, oz = pos[j2]
+        dx, dy, dz = ex - ox, ey - oy, ez - oz     # the distal joints ride along with the end
         pos[j1], pos[j2] = mid, end
-        q = pos[j3]
-        pos[j3] = (q[0] + dx, q[1] + dy, q[2] + dz)
+        qx, qy, qz = pos[j3]
+        pos[j3] = (qx + dx, qy + dy, qz + dz)
         if tip >= 0:
-            q = pos[tip]
-            pos[tip] = (q[0] + dx, q[1] + dy, q[2] + dz)
+            qx, qy, qz = pos[tip]
+            pos[tip] = (qx + dx, qy + dy, qz + dz)
         return pos
 
     def _reach(self, body: Body, row, pos, st: _Strike, target):

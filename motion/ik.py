@@ -108,10 +108,13 @@ def limb_reach(p0, frame, target, a: float, b: float):
     on the target; ``miss`` the distance left (m, 0 when reached). A target nearer than
     ``|a - b|`` (the folded limb) is reached as near as the limb can fold.
     """
-    x, y, z = target[0] - p0[0], target[1] - p0[1], target[2] - p0[2]
-    dx = frame[0] * x + frame[3] * y + frame[6] * z        # frame^T (target - p0)
-    dy = frame[1] * x + frame[4] * y + frame[7] * z
-    dz = frame[2] * x + frame[5] * y + frame[8] * z
+    px, py, pz = p0
+    tx, ty, tz = target
+    x, y, z = tx - px, ty - py, tz - pz
+    f0, f1, f2, f3, f4, f5, f6, f7, f8 = frame
+    dx = f0 * x + f3 * y + f6 * z        # frame^T (target - p0)
+    dy = f1 * x + f4 * y + f7 * z
+    dz = f2 * x + f5 * y + f8 * z
     total = a + b
     dist = math.sqrt(dx * dx + dy * dy + dz * dz)
     reach = REACH * total
@@ -265,10 +268,10 @@ def center_of_mass(positions: dict, mass_joints: list[tuple[int, float]]):
     """Weighted mean of joint positions ``{joint: (x, y, z)}`` with ``mass_joints`` (joint, weight)."""
     x = y = z = w = 0.0
     for j, m in mass_joints:
-        p = positions[j]
-        x += m * p[0]
-        y += m * p[1]
-        z += m * p[2]
+        px, py, pz = positions[j]
+        x += m * px
+        y += m * py
+        z += m * pz
         w += m
     return (x / w, y / w, z / w)
 

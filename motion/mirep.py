@@ -716,7 +716,9 @@ def _walk(start, m, row, first, count, scale, lengths):
 
 def _walk3(start, m, row, first, scale, lengths):
     """:func:`_walk` for a 3-vertex curve (two segments), unrolled: the same arithmetic in the
-    same order, so the same floats (the adapter re-samples every chain to 3 vertices)."""
+    same order, so the same floats (the adapter re-samples every chain to 3 vertices), except
+    that a segment ending well inside the sphere is passed over without the quadratic, whose
+    crossing could only fall past its end."""
     m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
     sx, sy, sz = start
     x, y, z = row[first + 3] * scale, row[first + 4] * scale, row[first + 5] * scale
@@ -741,35 +743,42 @@ def _walk3(start, m, row, first, scale, lengths):
             out.append((cx, cy, cz))
             continue
         ll = length * length
+        # a segment whose end lies inside the sphere (well inside: by 1e-6 of the squares, far
+        # more than the 1e-9 the test on t allows) is crossed beyond its end: its quadratic,
+        # whose t would fail that test, is skipped
         found = False
         if seg == 0 and aa0 > 0.0:
-            fx, fy, fz = ax0 - cx, ay0 - cy, az0 - cz
-            bb = 2.0 * (fx * dx0 + fy * dy0 + fz * dz0)
-            disc = bb * bb - 4.0 * aa0 * (fx * fx + fy * fy + fz * fz - ll)
-            if disc >= 0.0:
-                t = (-bb + _sqrt(disc)) / (2.0 * aa0)
-                if t_at - 1e-12 <= t <= 1.0 + 1e-9:
-                    if t > 1.0:
-                        t = 1.0
-                    elif t < 0.0:
-                        t = 0.0
-                    cx, cy, cz = ax0 + t * dx0, ay0 + t * dy0, az0 + t * dz0
-                    t_at = t
-                    found = True
+            ex, ey, ez = ax1 - cx, ay1 - cy, az1 - cz
+            if ex * ex + ey * ey + ez * ez >= ll - 1e-6 * (aa0 + ll):
+                fx, fy, fz = ax0 - cx, ay0 - cy, az0 - cz
+                bb = 2.0 * (fx * dx0 + fy * dy0 + fz * dz0)
+                disc = bb * bb - 4.0 * aa0 * (fx * fx + fy * fy + fz * fz - ll)
+                if disc >= 0.0:
+                    t = (-bb + _sqrt(disc)) / (2.0 * aa0)
+                    if t_at - 1e-12 <= t <= 1.0 + 1e-9:
+                        if t > 1.0:
+                            t = 1.0
+                        elif t < 0.0:
+                            t = 0.0
+                        cx, cy, cz = ax0 + t * dx0, ay0 + t * dy0, az0 + t * dz0
+                        t_at = t
+                        found = True
         if not found and aa1 > 0.0:
-            fx, fy, fz = ax1 - cx, ay1 - cy, az1 - cz
-            bb = 2.0 * (fx * dx1 + fy * dy1 + fz * dz1)
-            disc = bb * bb - 4.0 * aa1 * (fx * fx + fy * fy + fz * fz - ll)
-            if disc >= 0.0:
-                t = (-bb + _sqrt(disc)) / (2.0 * aa1)
-                if (t_at - 1e-12 if seg == 1 else 0.0) <= t <= 1.0 + 1e-9:
-                    if t > 1.0:
-                        t = 1.0
-                    elif t < 0.0:
-                        t = 0.0
-                    cx, cy, cz = ax1 + t * dx1, ay1 + t * dy1, az1 + t * dz1
-                    seg, t_at = 1, t
-                    found = True
+            ex, ey, ez = bx - cx, by - cy, bz - cz
+            if ex * ex + ey * ey + ez * ez >= ll - 1e-6 * (aa1 + ll):
+                fx, fy, fz = ax1 - cx, ay1 - cy, az1 - cz
+                bb = 2.0 * (fx * dx1 + fy * dy1 + fz * dz1)
+                disc = bb * bb - 4.0 * aa1 * (fx * fx + fy * fy + fz * fz - ll)
+                if disc >= 0.0:
+                    t = (-bb + _sqrt(disc)) / (2.0 * aa1)
+                    if (t_at - 1e-12 if seg == 1 else 0.0) <= t <= 1.0 + 1e-9:
+                        if t > 1.0:
+                            t = 1.0
+                        elif t < 0.0:
+                            t = 0.0
+                        cx, cy, cz = ax1 + t * dx1, ay1 + t * dy1, az1 + t * dz1
+                        seg, t_at = 1, t
+                        found = True
         if not found:
             norm = _sqrt(aa1) if aa1 > 1e-24 else 1e-12
             cx, cy, cz = cx + dx1 / norm * length, cy + dy1 / norm * length, cz + dz1 / norm * length
@@ -783,7 +792,7 @@ def _limb_joints(lengths, p0, m, nx, ny, nz, md):
     ``m`` rooted at ``p0``, its middle joint off the axis in unit direction ``md`` (parent frame):
     :meth:`PoseDecoder._limb` with the swivel already turned into that direction.
     ``lengths``: an entry of :attr:`PoseDecoder.limbs`."""
-    a, b, ab, lo = lengths[0], lengths[1], lengths[2], lengths[3]
+    a, b, ab, lo, _, _ = lengths
     dx, dy, dz = nx * ab, ny * ab, nz * ab
     norm = _sqrt(dx * dx + dy * dy + dz * dz)
     if norm > 1e-12:
@@ -791,10 +800,11 @@ def _limb_joints(lengths, p0, m, nx, ny, nz, md):
     else:
         ux = uy = uz = 0.0
     length = lo if norm < lo else (ab if norm > ab else norm)
-    cos_a = (a * a + length * length - b * b) / (2 * a * length)
+    cos_a = (a * a + length * length - b * b) / (2.0 * a * length)
     cos_a = -1.0 if cos_a < -1.0 else (1.0 if cos_a > 1.0 else cos_a)
     ac, asn = a * cos_a, a * _sqrt(1.0 - cos_a * cos_a)
-    ex, ey, ez = ac * ux + asn * md[0], ac * uy + asn * md[1], ac * uz + asn * md[2]
+    mx, my, mz = md
+    ex, ey, ez = ac * ux + asn * mx, ac * uy + asn * my, ac * uz + asn * mz
     ox, oy, oz = p0
     m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
     ux, uy, uz = ux * length, uy * length, uz * length
