@@ -1464,7 +1464,9 @@ class Adapter:
         reach = ik.REACH * (body.limb_a[st.limb] + body.limb_b[st.limb])
         tx, ty, tz = st.target
         need = _sqrt((tx - r[0]) ** 2 + (ty - r[1]) ** 2 + (tz - r[2]) ** 2)
-        most = reach + w * (need - reach) if need > reach else reach
+        # (just inside the reach: a goal on the sphere itself may test as out of reach on
+        # rounding alone and call a body-group solve that turns nothing)
+        most = reach + w * (need - reach) if need > reach else reach * (1.0 - 1e-12)
         e = _sqrt(ex * ex + ey * ey + ez * ez)
         if e > most:
             ex, ey, ez = ex * most / e, ey * most / e, ez * most / e
