@@ -99,7 +99,7 @@ _UNITS = [ROW_CLAVICLE, ROW_CLAVICLE + 3, ROW_HAND, ROW_HAND + 3, ROW_FOOT, ROW_
           ROW_TOE, ROW_TOE + 3, ROW_HEAD_TOP]
 _PRIMARY = ((0.0, -1.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, 1.0))   # as motion.mirep
 _FALLBACK = ((0.0, 0.0, -1.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0), (0.0, 1.0, 0.0))
-# (both written out in _frame_of and Adapter._crossfade)
+# (both written out in _frame_of)
 assert _PRIMARY[0] == _PRIMARY[1] == (0.0, -1.0, 0.0) and _PRIMARY[2] == _PRIMARY[3] == (0.0, 0.0, 1.0)
 assert _FALLBACK[0] == _FALLBACK[1] == (0.0, 0.0, -1.0) and _FALLBACK[2] == _FALLBACK[3] == (0.0, 1.0, 0.0)
 _LIMB_OF_KIND = {"left_punch": 0, "right_punch": 1, "left_kick": 2, "right_kick": 3}
@@ -465,12 +465,17 @@ def _carry(src, dst, m):
             vz * c + (kx * vy - ky * vx) * inv + kz * d)
 
 
-def _bend_sine(a: float, b: float, length: float) -> float:
-    """Sine of the angle at the root between a limb's axis and its first segment (0: straight)."""
+def _swivel_trust(a: float, b: float, x: float, y: float, z: float) -> float:
+    """How far a source limb's swivel can be trusted: the sine of the angle at its root between
+    its axis and its first segment (0: straight) over :data:`SWIVEL_TRUST_SINE`, 1 or more when
+    fully. ``a``, ``b``: the segment lengths (m); ``(x, y, z)``: the normalized limb vector."""
+    length = (a + b) * _sqrt(x * x + y * y + z * z)
     if length <= 1e-9:
         return 1.0
-    c = (a * a + length * length - b * b) / (2 * a * length)
-    return math.sqrt(1.0 - c * c) if -1.0 < c < 1.0 else 0.0
+    c = (a * a + length * length - b * b) / (2.0 * a * length)
+    if c * c <= _TRUST_COS2:       # the cheap test first: bent enough
+        return 1.0
+    return _sqrt(1.0 - c * c) / SWIVEL_TRUST_SINE if -1.0 < c < 1.0 else 0.0
 
 
 def _smooth(u: float) -> float:
@@ -1092,7 +1097,7 @@ class Adapter:
                 continue
             m = (m[0] + dm[0], m[1] + dm[1], m[2] + dm[2])
             a, b = body.limb_a[k], body.limb_b[k]
-            r = _smooth(_bend_sine(a, b, (a + b) * _sqrt(x * x + y * y + z * z)) / SWIVEL_TRUST_SINE)
+            r = _smooth(_swivel_trust(a, b, x, y, z))
             mp = self._last_mid(k) if r < 1.0 and last is not None else None
             if mp is not None:      # a straight source limb's swivel is noise (see _apply_limb)
                 mp = _carry(last[i:i + 3], old[i:i + 3], mp)
@@ -1133,14 +1138,8 @@ class Adapter:
                 mak = _mid(k, ox, oy, oz, old_sw)
             else:
                 mx, my, mz = m[0] + dm[0], m[1] + dm[1], m[2] + dm[2]
-                if last is not None:         # inlined _smooth(_bend_sine(...) / SWIVEL_TRUST_SINE)
-                    a, b = la[k], lb[k]
-                    length = (a + b) * _sqrt(x * x + y * y + z * z)
-                    t = 1.0
-                    if length > 1e-9:
-                        c = (a * a + length * length - b * b) / (2.0 * a * length)
-                        if c * c > _TRUST_COS2:
-                            t = _sqrt(1.0 - c * c) / SWIVEL_TRUST_SINE if -1.0 < c < 1.0 else 0.0
+                if last is not None:
+                    t = _swivel_trust(la[k], lb[k], x, y, z)
                     if t < 1.0:
                         mp = self._last_mid(k)
                         if mp is not None:
@@ -1249,25 +1248,8 @@ class Adapter:
             n = _sqrt(x * x + y * y + z * z)
             fallback = n <= 1e-12 or mak is None or mbk is None
             if not fallback:
-                # the swivel reference of the blended axis (_frame_of, inlined, with the
-                # references of _PRIMARY and _FALLBACK written out)
-                x, y, z = x / n, y / n, z / n
-                if k < 2:                    # (0, -1, 0), else (0, 0, -1)
-                    px, py, pz = y * x, y * y - 1.0, y * z
-                    n = _sqrt(px * px + py * py + pz * pz)
-                    if n < 0.2:
-                        px, py, pz = z * x, z * y, z * z - 1.0
-                        n = _sqrt(px * px + py * py + pz * pz)
-                else:                        # (0, 0, 1), else (0, 1, 0)
-                    px, py, pz = -z * x, -z * y, 1.0 - z * z
-                    n = _sqrt(px * px + py * py + pz * pz)
-                    if n < 0.2:
-                        px, py, pz = -y * x, 1.0 - y * y, -y * z
-                        n = _sqrt(px * px + py * py + pz * pz)
-                if n <= 1e-12:
-                    n = 1e-12
-                rx, ry, rz = px / n, py / n, pz / n
-                qx, qy, qz = y * rz - z * ry, z * rx - x * rz, x * ry - y * rx
+                # the swivel reference of the blended axis
+                rx, ry, rz, qx, qy, qz = _frame_of(k, x / n, y / n, z / n)
                 vx, vy, vz = mak
                 xa, ya = vx * rx + vy * ry + vz * rz, vx * qx + vy * qy + vz * qz
                 vx, vy, vz = mbk
@@ -1594,14 +1576,7 @@ class Adapter:
         if m is not None and self._last_out is not None:
             # the elbow or knee plane of a (nearly) straight source limb is noise that a bent
             # adapted limb would show as a flip: lean on the last output's plane instead
-            # (inlined _smooth(_bend_sine(...) / SWIVEL_TRUST_SINE))
-            a, b = body.limb_a[limb], body.limb_b[limb]
-            length = (a + b) * _sqrt(x * x + y * y + z * z)
-            t = 1.0
-            if length > 1e-9:
-                c = (a * a + length * length - b * b) / (2.0 * a * length)
-                if c * c > _TRUST_COS2:
-                    t = _sqrt(1.0 - c * c) / SWIVEL_TRUST_SINE if -1.0 < c < 1.0 else 0.0
+            t = _swivel_trust(body.limb_a[limb], body.limb_b[limb], x, y, z)
             if t < 1.0:
                 mp = self._last_mid(limb)
                 if mp is not None:

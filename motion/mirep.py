@@ -851,18 +851,17 @@ class PoseDecoder:
         self._packed: tuple[int, np.ndarray] | None = None
 
     def _limb(self, k, p0, m, nx, ny, nz, swivel):
-        """One limb in plain floats: (middle joint, end joint) world positions; see :func:`limb_decode`."""
-        a, b, ab, lo, (rx, ry, rz), fallback = self.limbs[k]
+        """One limb in plain floats: (middle joint, end joint) world positions; see :func:`limb_decode`.
+        The swivel is turned into the middle joint's direction off the axis, ``cos r + sin (u x r)``
+        (``r`` the swivel reference, ``u`` the axis), and the joints placed by :func:`_limb_joints`."""
+        lengths = self.limbs[k]
+        ab, (rx, ry, rz), fallback = lengths[2], lengths[4], lengths[5]
         dx, dy, dz = nx * ab, ny * ab, nz * ab
         norm = _sqrt(dx * dx + dy * dy + dz * dz)
         if norm > 1e-12:
             ux, uy, uz = dx / norm, dy / norm, dz / norm
         else:
             ux = uy = uz = 0.0
-        length = lo if norm < lo else (ab if norm > ab else norm)
-        cos_a = (a * a + length * length - b * b) / (2 * a * length)
-        cos_a = -1.0 if cos_a < -1.0 else (1.0 if cos_a > 1.0 else cos_a)
-        sin_a = _sqrt(1.0 - cos_a * cos_a)
         dot = rx * ux + ry * uy + rz * uz
         px, py, pz = rx - dot * ux, ry - dot * uy, rz - dot * uz
         pn = _sqrt(px * px + py * py + pz * pz)
@@ -874,16 +873,8 @@ class PoseDecoder:
         pn = 1.0 / (pn if pn > 1e-12 else 1e-12)
         px, py, pz = px * pn, py * pn, pz * pn
         cs, sn = _cos(swivel), _sin(swivel)
-        ac, asn = a * cos_a, a * sin_a
-        # middle joint in the parent frame: a cos(alpha) u + a sin(alpha) (cos r + sin (u x r))
-        ex = ac * ux + asn * (cs * px + sn * (uy * pz - uz * py))
-        ey = ac * uy + asn * (cs * py + sn * (uz * px - ux * pz))
-        ez = ac * uz + asn * (cs * pz + sn * (ux * py - uy * px))
-        ox, oy, oz = p0
-        m0, m1, m2, m3, m4, m5, m6, m7, m8 = m
-        ux, uy, uz = ux * length, uy * length, uz * length
-        return ((ox + m0 * ex + m1 * ey + m2 * ez, oy + m3 * ex + m4 * ey + m5 * ez, oz + m6 * ex + m7 * ey + m8 * ez),
-                (ox + m0 * ux + m1 * uy + m2 * uz, oy + m3 * ux + m4 * uy + m5 * uz, oz + m6 * ux + m7 * uy + m8 * uz))
+        md = (cs * px + sn * (uy * pz - uz * py), cs * py + sn * (uz * px - ux * pz), cs * pz + sn * (ux * py - uy * px))
+        return _limb_joints(lengths, p0, m, nx, ny, nz, md)
 
     def row(self, clip: MIClip, frame: int) -> list[float]:
         """The packed floats of one frame (the clip is packed once and cached)."""
