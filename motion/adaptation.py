@@ -1206,44 +1206,28 @@ class Adapter:
                 ik2 = ik_ * ik_
                 c2, s2 = c1 * cs + s1 * sn, s1 * cs - c1 * sn     # cos, sin of t1 - th
                 # between _ARC_SINE and twice it the arc takes over from the linear blend smoothly
+                # (beyond, h = 1 and g = 0 give the arc's floats exactly)
                 h = (sn - _ARC_SINE) * _INV_ARC_SINE
-                if h >= 1.0:
-                    out[i] = pa * ox + pb * bx
-                    out[i1] = pa * oy + pb * by
-                    out[i2] = pa * oz + pb * bz
-                    if mak is not None:
-                        vx, vy, vz = mak
-                        sk = s1 * ik_
-                        d = (kx * vx + ky * vy + kz * vz) * (1.0 - c1) * ik2
-                        mak = (vx * c1 + (ky * vz - kz * vy) * sk + kx * d, vy * c1 + (kz * vx - kx * vz) * sk + ky * d,
-                               vz * c1 + (kx * vy - ky * vx) * sk + kz * d)
-                    if mbk is not None:
-                        vx, vy, vz = mbk
-                        sk = s2 * ik_
-                        d = (kx * vx + ky * vy + kz * vz) * (1.0 - c2) * ik2
-                        mbk = (vx * c2 + (ky * vz - kz * vy) * sk + kx * d, vy * c2 + (kz * vx - kx * vz) * sk + ky * d,
-                               vz * c2 + (kx * vy - ky * vx) * sk + kz * d)
-                else:
-                    h = h * h * (3.0 - 2.0 * h)
-                    g = 1.0 - h
-                    pa, pb = h * pa, h * pb
-                    out[i] = g * out[i] + pa * ox + pb * bx
-                    out[i1] = g * out[i1] + pa * oy + pb * by
-                    out[i2] = g * out[i2] + pa * oz + pb * bz
-                    if mak is not None:
-                        vx, vy, vz = mak
-                        sk = s1 * ik_
-                        d = (kx * vx + ky * vy + kz * vz) * (1.0 - c1) * ik2
-                        mak = (g * vx + h * (vx * c1 + (ky * vz - kz * vy) * sk + kx * d),
-                               g * vy + h * (vy * c1 + (kz * vx - kx * vz) * sk + ky * d),
-                               g * vz + h * (vz * c1 + (kx * vy - ky * vx) * sk + kz * d))
-                    if mbk is not None:
-                        vx, vy, vz = mbk
-                        sk = s2 * ik_
-                        d = (kx * vx + ky * vy + kz * vz) * (1.0 - c2) * ik2
-                        mbk = (g * vx + h * (vx * c2 + (ky * vz - kz * vy) * sk + kx * d),
-                               g * vy + h * (vy * c2 + (kz * vx - kx * vz) * sk + ky * d),
-                               g * vz + h * (vz * c2 + (kx * vy - ky * vx) * sk + kz * d))
+                h = 1.0 if h >= 1.0 else h * h * (3.0 - 2.0 * h)
+                g = 1.0 - h
+                pa, pb = h * pa, h * pb
+                out[i] = g * out[i] + pa * ox + pb * bx
+                out[i1] = g * out[i1] + pa * oy + pb * by
+                out[i2] = g * out[i2] + pa * oz + pb * bz
+                if mak is not None:
+                    vx, vy, vz = mak
+                    sk = s1 * ik_
+                    d = (kx * vx + ky * vy + kz * vz) * (1.0 - c1) * ik2
+                    mak = (g * vx + h * (vx * c1 + (ky * vz - kz * vy) * sk + kx * d),
+                           g * vy + h * (vy * c1 + (kz * vx - kx * vz) * sk + ky * d),
+                           g * vz + h * (vz * c1 + (kx * vy - ky * vx) * sk + kz * d))
+                if mbk is not None:
+                    vx, vy, vz = mbk
+                    sk = s2 * ik_
+                    d = (kx * vx + ky * vy + kz * vz) * (1.0 - c2) * ik2
+                    mbk = (g * vx + h * (vx * c2 + (ky * vz - kz * vy) * sk + kx * d),
+                           g * vy + h * (vy * c2 + (kz * vx - kx * vz) * sk + ky * d),
+                           g * vz + h * (vz * c2 + (kx * vy - ky * vx) * sk + kz * d))
             x, y, z = out[i], out[i1], out[i2]
             n = _sqrt(x * x + y * y + z * z)
             fallback = n <= 1e-12 or mak is None or mbk is None
