@@ -2,7 +2,7 @@
 needs three body groups (arm, clavicle, spine), an unreachable target; fighters per 8 ms frame.
 
 The machine is shared and noisy: a same-process baseline (one plain-float decode of a pose,
-:meth:`motion.mirep.PoseDecoder.positions_from_row`, timed interleaved with the strikes) is
+:meth:`vrfighter.motion.mirep.PoseDecoder.positions_from_row`, timed interleaved with the strikes) is
 printed with the figures, and each strike figure also as a multiple of it."""
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ in, which needs fewer groups): the first whose hit uses :data:`THREE_GROUPS` is 
 
 
 def _adapter(db, chars, retriever, guard, name, limb, target):
-    from motion.adaptation import Adapter
-    from motion.retrieval import Request
+    from vrfighter.motion.adaptation import Adapter
+    from vrfighter.motion.retrieval import Request
 
     ad = Adapter(chars[name], guard)
     ad.step(DT)
@@ -59,7 +59,7 @@ def _three_groups_case(db, chars, retriever, guard):
 
 def _baseline(chars, guard, n: int = 200) -> list[float]:
     """Per-call times (s) of one plain-float decode of the guard pose onto "man"."""
-    from motion.adaptation import CHAIN_VERTICES, Adapter
+    from vrfighter.motion.adaptation import CHAIN_VERTICES, Adapter
 
     ad = Adapter(chars["man"], guard)
     row = ad.step(DT).row
@@ -78,10 +78,10 @@ def _p99(values):
 
 
 def run(data_dir: Path, quick: bool = False) -> list[Figure]:
-    from calibration.library import CHARACTERS_FILE
-    from motion.characters import load_characters
-    from motion.dbcache import open_database
-    from motion.retrieval import Retriever, guard_pose
+    from vrfighter.calibration.library import CHARACTERS_FILE
+    from vrfighter.motion.characters import load_characters
+    from vrfighter.motion.dbcache import open_database
+    from vrfighter.motion.retrieval import Retriever, guard_pose
 
     with tempfile.TemporaryDirectory(prefix="vrfighter-bench-adapt-") as tmp:
         db = open_database(data_dir, Path(tmp) / "db.npz")
@@ -125,7 +125,7 @@ def main() -> None:
     """``python -m bench.bench_adaptation [--quick]``: print this suite's figures alone."""
     import sys
 
-    from runtime.datadir import resolve_data_dir
+    from vrfighter.runtime.datadir import resolve_data_dir
 
     data = resolve_data_dir(None)
     for f in run(data.path, quick="--quick" in sys.argv[1:]):

@@ -18,9 +18,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from motion.clustering import cluster_poses
-from motion.database import discover_takes
-from motion.dbcache import open_database
+from vrfighter.motion.clustering import cluster_poses
+from vrfighter.motion.database import discover_takes
+from vrfighter.motion.dbcache import open_database
 
 from .harness import Figure
 

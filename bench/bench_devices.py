@@ -19,7 +19,7 @@ import threading
 import time
 from pathlib import Path
 
-from drivers.trigger import Trigger, TriggerEvent
+from vrfighter.drivers.trigger import Trigger, TriggerEvent
 
 from .harness import Figure
 

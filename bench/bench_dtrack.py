@@ -2,12 +2,12 @@
 
 Figures (no data directory needed):
 
-- ``dtrack_parse_ns``: median time of :func:`drivers.dtrack.parse` on a typical datagram
+- ``dtrack_parse_ns``: median time of :func:`vrfighter.drivers.dtrack.parse` on a typical datagram
   (``fr``, ``ts``, ``6dcal``, one ``6d``, five ``3d``), goal <= 20 µs. Beside it
   ``dtrack_naive_parse_ns``: a naive split-and-float parser in the same process (no validation,
   no error positions, no typed records), the floor a Python parser starts from, and
   ``python_float_ns``: one ``float()`` call, to compare machines.
-- ``receiver_1khz_received_pct``: datagrams the :class:`drivers.receiver.Receiver` thread took
+- ``receiver_1khz_received_pct``: datagrams the :class:`vrfighter.drivers.receiver.Receiver` thread took
   from the socket / datagrams sent, for 1,000 datagrams/s over loopback (2 s; 1 s with
   ``quick``), with ``receiver_1khz_parsed_pct`` the share it parsed (the rest were superseded
   by a newer datagram queued behind them, by design).
@@ -25,8 +25,8 @@ import threading
 import time
 from pathlib import Path
 
-from drivers.dtrack import Body, Frame, Marker, encode, parse
-from drivers.receiver import Receiver
+from vrfighter.drivers.dtrack import Body, Frame, Marker, encode, parse
+from vrfighter.drivers.receiver import Receiver
 
 from .harness import Figure
 

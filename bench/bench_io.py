@@ -12,8 +12,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from motion import asf_amc, bvh
-from motion.fk import forward_kinematics
+from vrfighter.motion import asf_amc, bvh
+from vrfighter.motion.fk import forward_kinematics
 
 from .harness import Figure, median_seconds
 

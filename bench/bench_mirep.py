@@ -1,7 +1,7 @@
 """The morphology-independent representation and retargeting (issue 3 figures).
 
 - ``pose_decode_us``: one pose of CMU 135_09 decoded onto the library's ``man`` in plain floats
-  (:class:`motion.mirep.PoseDecoder`), median; beside it the vectorised clip decoder called on
+  (:class:`vrfighter.motion.mirep.PoseDecoder`), median; beside it the vectorised clip decoder called on
   a single frame (the baseline a naive per-frame use would get);
 - ``clip_decode_fps``: 135_02 (5,202 frames) decoded onto ``man``, positions only, and with
   world/local rotations (what BVH export needs);
@@ -15,11 +15,11 @@ import statistics
 import time
 from pathlib import Path
 
-from calibration.library import CHARACTERS_FILE
-from motion.characters import build_skeleton, load_characters
-from motion.io import load_motion
-from motion.mirep import PoseDecoder, decode, encode, layout_of
-from motion.retarget import retarget
+from vrfighter.calibration.library import CHARACTERS_FILE
+from vrfighter.motion.characters import build_skeleton, load_characters
+from vrfighter.motion.io import load_motion
+from vrfighter.motion.mirep import PoseDecoder, decode, encode, layout_of
+from vrfighter.motion.retarget import retarget
 
 from .harness import Figure, median_seconds
 

@@ -53,11 +53,11 @@ def _frame_seconds(ctx, scene, state, presenter, views, target, rounds: int, fra
 def run(data_dir: Path, quick: bool = False) -> list[Figure]:
     """Measure and return the figures (frames/s for mono, pairs/s for stereo)."""
     try:
-        from runtime.render.context import RenderContextError, create_headless_context
-        from runtime.render.presenters import OffscreenTarget, make_presenter, output_size
-        from runtime.render.scene import Scene
-        from runtime.render.still import default_rig, mannequin, pose_from_file, still_state
-        from runtime.render.views import OperatorCamera, wall_views
+        from vrfighter.runtime.render.context import RenderContextError, create_headless_context
+        from vrfighter.runtime.render.presenters import OffscreenTarget, make_presenter, output_size
+        from vrfighter.runtime.render.scene import Scene
+        from vrfighter.runtime.render.still import default_rig, mannequin, pose_from_file, still_state
+        from vrfighter.runtime.render.views import OperatorCamera, wall_views
     except ImportError as err:
         return [Figure("render_mono_fps", None, "frames/s", f"renderer not importable: {err}")]
     try:

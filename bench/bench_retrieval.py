@@ -29,9 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from motion.clustering import Clustering, kmeans, members_index, similar_poses
-from motion.database import Database
-from motion.retrieval import LIMBS, Request, Retriever, Selection
+from vrfighter.motion.clustering import Clustering, kmeans, members_index, similar_poses
+from vrfighter.motion.database import Database
+from vrfighter.motion.retrieval import LIMBS, Request, Retriever, Selection
 
 from .harness import Figure
 
@@ -129,7 +129,7 @@ def synthetic_database(db: Database, factor: int, *, seed: int = 0, pose_noise: 
     about a capture's noise), the box recomputed. The representation clips are shared. Clustered hierarchically: each cluster of ``db`` split by k-means into clusters
     of about the real database's size, similar-pose links searched within the original cluster
     (a full k-means and all-pairs links on 450k poses would take hours)."""
-    from motion.database import Clip
+    from vrfighter.motion.database import Clip
 
     rng = np.random.default_rng(seed)
     n = db.n_poses
@@ -194,11 +194,11 @@ def _median(values) -> float:
 
 def run(data_dir: Path, quick: bool = False) -> list[Figure]:
     """Measure and return the figures (milliseconds per search, medians; ratios; counts)."""
-    from calibration.library import CHARACTERS_FILE
-    from motion.characters import load_characters
-    from motion.database import discover_takes
-    from motion.dbcache import open_database
-    from runtime.cmd_db import default_cache_path
+    from vrfighter.calibration.library import CHARACTERS_FILE
+    from vrfighter.motion.characters import load_characters
+    from vrfighter.motion.database import discover_takes
+    from vrfighter.motion.dbcache import open_database
+    from vrfighter.runtime.cmd_db import default_cache_path
 
     takes, _ = discover_takes(data_dir) if Path(data_dir).is_dir() else ([], [])
     if not takes:
@@ -338,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m bench.bench_retrieval [--quick] [--data DIR]``: print the tables."""
     import argparse
 
-    from runtime.datadir import resolve_data_dir
+    from vrfighter.runtime.datadir import resolve_data_dir
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", metavar="DIR")

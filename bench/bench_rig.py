@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from rig.geometry import kabsch
-from rig.head import HeadSolver, HeadTracker, kabsch_small
-from rig.projection import off_axis
-from rig.rigfile import load_rig
+from vrfighter.rig.geometry import kabsch
+from vrfighter.rig.head import HeadSolver, HeadTracker, kabsch_small
+from vrfighter.rig.projection import off_axis
+from vrfighter.rig.rigfile import load_rig
 
 from .harness import Figure
 
@@ -42,9 +42,9 @@ def _python_loop() -> float:
 
 
 def _sim_frames(n: int, **markers):
-    from sim.constellation import MarkerModel
-    from sim.head_motion import ScriptedDodge
-    from sim.tracker import SimConfig, SimTracker
+    from vrfighter.sim.constellation import MarkerModel
+    from vrfighter.sim.head_motion import ScriptedDodge
+    from vrfighter.sim.tracker import SimConfig, SimTracker
     st = SimTracker(ScriptedDodge(), SimConfig(markers=MarkerModel(**markers), seed=1), ts_origin=0.0)
     return [st.frame(k) for k in range(n)]
 
@@ -104,7 +104,7 @@ def run(data_dir: Path | None = None, quick: bool = False) -> list[Figure]:
     figures.append(Figure("filter_step_us", _per_call_median_us(
         lambda m: tracker.update_measurement(m, next(clock)), measurements, repeats), "µs",
         "One Euro (target + orientation), prediction, eyes -> HeadState"))
-    from rig.filters import OneEuroPoint
+    from vrfighter.rig.filters import OneEuroPoint
     f = OneEuroPoint()
     points = [m.target for m in measurements]
     clock2 = iter(k / 60.0 for k in range(10 ** 9))

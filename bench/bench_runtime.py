@@ -2,7 +2,7 @@
 
 One headless ``vrfighter run --sim`` session on the laptop rig (60 Hz tracker, 60 Hz display,
 offscreen mono render, the shipped demo script's strikes and character switches), through
-:class:`runtime.session.Session` itself. Per stage (tracker, head, behaviour, adaptation,
+:class:`vrfighter.runtime.session.Session` itself. Per stage (tracker, head, behaviour, adaptation,
 render, log) the median and 99th percentile of the frames' own timings; the frame period; and
 the latency from a datagram's arrival (receiver thread, monotonic clock) to the start of the
 frame that uses it (goal <= 2 ms median). Baseline in the same process: the bare receiver's
@@ -23,7 +23,7 @@ from .harness import Figure
 
 
 def _receiver_latency_ms(n: int) -> float:
-    from drivers.receiver import Receiver
+    from vrfighter.drivers.receiver import Receiver
     with Receiver(port=0, lost_after=1.0) as rx:
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         lat = []
@@ -42,8 +42,8 @@ def _receiver_latency_ms(n: int) -> float:
 
 def run(data_dir: Path | None = None, quick: bool = False) -> list[Figure]:
     """Run one session (``quick``: 6 s, else 20 s) on ``data_dir`` and return the figures."""
-    from runtime.cmd_run import DEMO_SCRIPT
-    from runtime.session import TIMING_KEYS, Session, SessionError, SessionOptions
+    from vrfighter.runtime.cmd_run import DEMO_SCRIPT
+    from vrfighter.runtime.session import TIMING_KEYS, Session, SessionError, SessionOptions
 
     duration = 6.0 if quick else 20.0
     with tempfile.TemporaryDirectory() as tmp:

@@ -2,7 +2,7 @@
 
 Procedure: hold the glasses as a user wears them, facing the main wall, level, for a second or two
 (a few hundred frames); small movements do not matter. Each frame's markers are identified
-against a reference frame by their distances (:class:`rig.head.MarkerMatcher`), aligned to it with
+against a reference frame by their distances (:class:`vrfighter.rig.head.MarkerMatcher`), aligned to it with
 a rigid fit, and averaged; this is repeated once with the average as the reference.
 
 The layout is written in the glasses frame: the room's axes at the time of the recording (X to
@@ -23,8 +23,8 @@ from typing import Sequence
 
 import numpy as np
 
-from rig.geometry import RigidTransform, kabsch, nearest_rotation
-from rig.head import MarkerMatcher
+from vrfighter.rig.geometry import RigidTransform, kabsch, nearest_rotation
+from vrfighter.rig.head import MarkerMatcher
 
 from .errors import CalibrationError
 from .measure import persistent_points

@@ -1,6 +1,6 @@
 """Measurements out of tracker frames: a pointer's tip, still periods, averaged marker clouds.
 
-Pure: :class:`drivers.dtrack.Frame` values (and their times) in, numpy out, tracker frame, metres.
+Pure: :class:`vrfighter.drivers.dtrack.Frame` values (and their times) in, numpy out, tracker frame, metres.
 The calibration commands get frames from a recording (``vrfighter tracker record``) or live from
 the tracker and hand them to these functions.
 

@@ -32,7 +32,7 @@ from typing import Sequence
 
 import numpy as np
 
-from rig.rigfile import Rig, RigFileError, save_rig
+from vrfighter.rig.rigfile import Rig, RigFileError, save_rig
 
 from .errors import CalibrationError
 from .glasses import GlassesCalibration

@@ -21,8 +21,8 @@ from typing import Sequence
 
 import numpy as np
 
-from rig.geometry import RigidTransform, fit_residuals, kabsch
-from rig.rigfile import MODE_UP
+from vrfighter.rig.geometry import RigidTransform, fit_residuals, kabsch
+from vrfighter.rig.rigfile import MODE_UP
 
 from .errors import CalibrationError
 

@@ -1,4 +1,4 @@
-"""UDP receiver for DTrack output: a thin socket shell around :func:`drivers.dtrack.parse`.
+"""UDP receiver for DTrack output: a thin socket shell around :func:`vrfighter.drivers.dtrack.parse`.
 
 Two parts, following the sans-IO style:
 

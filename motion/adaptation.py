@@ -2,7 +2,7 @@
 
 Implements "Adaptation" of ``../shared/docs/method.md``. Each :meth:`Adapter.step` (a display
 frame of ``dt`` seconds) does, in plain floats on one packed representation row
-(:func:`motion.mirep.pack` layout, spine and neck polylines re-sampled to :data:`CHAIN_VERTICES`
+(:func:`vrfighter.motion.mirep.pack` layout, spine and neck polylines re-sampled to :data:`CHAIN_VERTICES`
 so rows of any actor blend):
 
 1. **synchronize and blend**: the strike clip plays from its start frame, placed by the
@@ -15,7 +15,7 @@ so rows of any actor blend):
    blend field by field: positions and polylines linearly, frames linearly then
    re-orthonormalized, unit vectors re-normalized, swivels on the short arc.
 2. **retarget**: the row is decoded onto the current character's lengths
-   (:class:`~motion.mirep.PoseDecoder`), with **feet**: the clip's foot contacts (detected once
+   (:class:`~vrfighter.motion.mirep.PoseDecoder`), with **feet**: the clip's foot contacts (detected once
    per strike on the clip retargeted to the character) pin the ankle where it was when the
    contact began (world); the pelvis drops where a pinned leg cannot reach; each pinned leg is
    re-solved analytically last; a released pin eases out over ``FOOT_RELEASE_S``.
@@ -29,7 +29,7 @@ so rows of any actor blend):
    command); the frame at ``t_h`` is always played (the clock snaps onto it) and aims at ``X``
    itself. Mode ``"fixed"``: ``X`` is where the target was at
    the command; ``"follow"``: :meth:`Adapter.set_target` moves it until the hit.
-4. **IK on the mixed representation** (:mod:`motion.ik`): analytic limb when it reaches;
+4. **IK on the mixed representation** (:mod:`vrfighter.motion.ik`): analytic limb when it reaches;
    otherwise body groups (arm: clavicle, spine, pelvis lean; leg: pelvis lean about the support
    hip) rotated by the hybrid CCD, written back into the clavicle, chest, spine and pelvis
    fields; then the limb again, its elbow or knee moving at ``MIDDLE_JOINT_SPEED`` at most
@@ -245,7 +245,7 @@ def _blend(a, b, w, ma=None, mb=None):
 
 
 def _frame_of(k, ux, uy, uz):
-    """Swivel reference of unit limb axis ``u`` (as :func:`motion.mirep.limb_decode`), flat:
+    """Swivel reference of unit limb axis ``u`` (as :func:`vrfighter.motion.mirep.limb_decode`), flat:
     ``(rx, ry, rz, qx, qy, qz)`` with ``q = u x r``. The reference ``r`` is the part of
     :data:`_PRIMARY` (or :data:`_FALLBACK`) perpendicular to ``u``, ``r - (r . u) u``, written
     out for those axis-aligned references (the same floats, without the products by 0 and 1)."""
@@ -268,7 +268,7 @@ def _frame_of(k, ux, uy, uz):
 
 
 def _basis(u, primary, fallback):
-    """Swivel reference (r_hat, u x r_hat) of unit limb axis ``u`` (as :func:`motion.mirep.limb_decode`)."""
+    """Swivel reference (r_hat, u x r_hat) of unit limb axis ``u`` (as :func:`vrfighter.motion.mirep.limb_decode`)."""
     rx, ry, rz = primary
     d = rx * u[0] + ry * u[1] + rz * u[2]
     px, py, pz = rx - d * u[0], ry - d * u[1], rz - d * u[2]
@@ -488,7 +488,7 @@ def _smooth(u: float) -> float:
 
 def root_axes(m) -> tuple[float, float]:
     """Facing (fx, fz) on the floor of a pelvis frame (row-major 9 floats): the mean of the pelvis
-    Z axis and up x X, as :func:`motion.clustering.facing` (and the retrieval) compute it."""
+    Z axis and up x X, as :func:`vrfighter.motion.clustering.facing` (and the retrieval) compute it."""
     zx, zz = m[2], m[8]
     fx, fz = -m[6], m[0]
     nz = max(math.hypot(zx, zz), 1e-12)
@@ -515,7 +515,7 @@ GUARD_BREATH_DEG = 1.5
 
 def guard_loop(db, seconds: float = 2.0, fps: float = 120.0) -> MIClip:
     """An idle loop for :class:`Adapter` (its ``guard``): the database's guard pose
-    (:func:`motion.retrieval.guard_pose`, a typical stance of the performers) with a slow weight
+    (:func:`vrfighter.motion.retrieval.guard_pose`, a typical stance of the performers) with a slow weight
     shift side to side (:data:`GUARD_SWAY_LEGS`), the pelvis dipping a little as the weight
     passes over each foot (:data:`GUARD_BOB_LEGS`) and a breath of the chest
     (:data:`GUARD_BREATH_DEG`), one cycle per ``seconds``. Only the pelvis and chest move: the
@@ -733,7 +733,7 @@ class Pose:
 
     def rotations(self):
         """Local rotations and translations of the character skeleton (vectorised decode of
-        this row; not on the per-frame path): a :class:`motion.mirep.Decoded` of one frame."""
+        this row; not on the per-frame path): a :class:`vrfighter.motion.mirep.Decoded` of one frame."""
         return decode(self.body.exact_layout(), unpack([self.row]))
 
 
@@ -798,9 +798,9 @@ class _Pin:
 class Adapter:
     """Per-frame strike control for one fighter (see the module docstring).
 
-    ``character``: the fighter's :class:`~motion.characters.Character`; ``guard``: what plays
+    ``character``: the fighter's :class:`~vrfighter.motion.characters.Character`; ``guard``: what plays
     when idle, placed with its root (first frame) at ``origin`` (x, z) facing ``facing`` (x, z)
-    on the floor: a one-frame clip (e.g. :func:`motion.retrieval.guard_pose`) is held; a clip of
+    on the floor: a one-frame clip (e.g. :func:`vrfighter.motion.retrieval.guard_pose`) is held; a clip of
     several frames (e.g. :func:`guard_loop`) loops, its last :func:`_loop_overlap` frames
     cross-faded into its first at the wrap, with both feet planted throughout.
     """
@@ -930,7 +930,7 @@ class Adapter:
 
     def strike(self, clip, start_frame: int, hit_frame: int, fit, target_world, *, mode: str = "fixed",
                root_frame=None, prepared: "PreparedClip | None" = None) -> None:
-        """Start a strike: database ``clip`` (:class:`motion.database.Clip`) from ``start_frame`` with
+        """Start a strike: database ``clip`` (:class:`vrfighter.motion.database.Clip`) from ``start_frame`` with
         its hit at ``hit_frame`` (clip frames), ``fit`` (theta, x0, z0: the clip's start root
         frame onto the fighter's root frame ``root_frame`` at request time, default now), aiming
         at ``target_world`` (x, y, z). ``mode``: ``"fixed"`` or ``"follow"``. ``prepared``: the
@@ -1019,7 +1019,7 @@ class Adapter:
 
     def strike_selection(self, selection, db, *, mode: str = "fixed", root_frame=None,
                          prepared: "PreparedClip | None" = None) -> None:
-        """Start the strike a :class:`motion.retrieval.Selection` chose (target: its request's,
+        """Start the strike a :class:`vrfighter.motion.retrieval.Selection` chose (target: its request's,
         in the root frame the search was made from: ``root_frame``, default the current one)."""
         rf = root_frame or self.root_frame()
         clip = db.clips[selection.clip_index]

@@ -432,7 +432,7 @@ def annotated_strikes(motion, take: str, *, take_path: str | os.PathLike | None 
                       annotation_dir: str | os.PathLike | None = None,
                       positions: np.ndarray | None = None, rotations: np.ndarray | None = None,
                       params=None) -> list[Strike]:
-    """The strikes of one take: :func:`motion.segmentation.detect_strikes`, then the take's
+    """The strikes of one take: :func:`vrfighter.motion.segmentation.detect_strikes`, then the take's
     sidecar (:func:`find_sidecar`) when there is one. In "replace" mode the detector is not run."""
     from .segmentation import detect_strikes
 

@@ -3,7 +3,7 @@
 An ASF file describes bones in the rest pose: each bone has a world ``direction`` and a
 ``length``, an ``axis`` (the orientation of the bone's own frame, in which its AMC rotations are
 expressed) and its ``dof`` list. An AMC file gives, per frame, one line per bone with the values
-of its dofs. We turn that into the joint-based data model of :mod:`motion.model`:
+of its dofs. We turn that into the joint-based data model of :mod:`vrfighter.motion.model`:
 
 - joint 0 is ``root``; then one joint per bone, depth-first along ``:hierarchy``, each joint sitting
   at the START of its bone (its offset is the parent bone's ``direction * length``); every leaf

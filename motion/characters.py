@@ -1,12 +1,12 @@
 """Characters: skeletons generated from body proportions, the library file, and morphing.
 
 A :class:`Character` is a name plus the fourteen segment lengths of
-:class:`motion.morphology.Morphology` (the symmetric mean fields, metres), a vertebra count, a
+:class:`vrfighter.motion.morphology.Morphology` (the symmetric mean fields, metres), a vertebra count, a
 display colour and a description. :func:`build_skeleton` turns it into one canonical skeleton,
-the same topology for every character, that :func:`motion.bodymap.find_body_map` recognises and
-that :func:`motion.morphology.measure` measures back to the character's lengths exactly.
+the same topology for every character, that :func:`vrfighter.motion.bodymap.find_body_map` recognises and
+that :func:`vrfighter.motion.morphology.measure` measures back to the character's lengths exactly.
 
-Segments (:data:`SEGMENTS`; same names and meanings as in :mod:`motion.morphology`):
+Segments (:data:`SEGMENTS`; same names and meanings as in :mod:`vrfighter.motion.morphology`):
 ``clavicle upper_arm forearm hand thigh shank foot hip_drop ankle_height spine neck head
 shoulder_width hip_width``. ``hand`` is wrist -> hand point (the knuckles: where a fist
 strikes), ``foot`` ankle -> ball of the foot, ``head`` the head joint (skull base) -> the top of
@@ -16,7 +16,7 @@ the head.
 the sole to the top of the head: ``ankle_height + shank + thigh + hip_drop + spine + neck +
 head`` (:data:`VERTICAL_SEGMENTS`). :func:`build_skeleton` stacks exactly these segments
 vertically with the soles at y = 0, so the rest skeleton's head-top End Site is at
-``y = height_m`` and :func:`~motion.morphology.measure` returns ``height_m`` to rounding. The top
+``y = height_m`` and :func:`~vrfighter.motion.morphology.measure` returns ``height_m`` to rounding. The top
 of the head is the vertex (no hair), which is how stature is measured.
 
 **Proportions from a height.** :data:`DEFAULT_RATIOS` gives every segment as a fraction of
@@ -111,7 +111,7 @@ TOE_PER_FOOT = 0.45
 """Toe length (ball of the foot -> toe tip End Site) as a fraction of ``foot``."""
 ANKLE_PER_FOOT_MAX = 0.8
 """``ankle_height`` must stay below this fraction of ``foot``, so that the rest foot reaches
-forward from the ankle (as :func:`motion.morphology.measure` requires to measure it)."""
+forward from the ankle (as :func:`vrfighter.motion.morphology.measure` requires to measure it)."""
 
 ROOT_CHANNELS = ("Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation")
 JOINT_CHANNELS = ("Zrotation", "Yrotation", "Xrotation")
@@ -525,7 +525,7 @@ def build_skeleton(character: Character) -> Skeleton:
     from the chest to the neck base. Arms are horizontal along +-X, feet point along +Z.
     Channels: the root ``Xposition Yposition Zposition Zrotation Yrotation Xrotation``, every other
     joint ``Zrotation Yrotation Xrotation``, End Sites none. Measuring the result with
-    :func:`motion.morphology.measure` gives back the character's segments and height.
+    :func:`vrfighter.motion.morphology.measure` gives back the character's segments and height.
     """
     s = character.segments
     names: list[str] = []

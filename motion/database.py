@@ -4,26 +4,26 @@ What the method's search needs (``../shared/docs/method.md``, "The database" and
 steps 3-5), built from the takes of a data directory:
 
 - :class:`Actor`: one per distinct skeleton (takes sharing identical bones are one performer):
-  its skeleton, body map and :class:`~motion.morphology.Morphology`, its
-  :class:`~motion.mirep.BodyLayout` (``layout``: what its takes are encoded with and what the
+  its skeleton, body map and :class:`~vrfighter.motion.morphology.Morphology`, its
+  :class:`~vrfighter.motion.mirep.BodyLayout` (``layout``: what its takes are encoded with and what the
   search decodes onto), and the actor **as a character** (``character``, ``character_layout``: the
   canonical topology with the actor's mean segment lengths, for drawing or playback). Everything
   per actor that the search compares (pose clouds, hit trajectories) is the captured skeleton's
   own canonical points (decoding a clip onto ``actor.layout`` reproduces the capture exactly), so
   "the current pose retargeted to the actor" is the current pose decoded onto ``actor.layout``
-  (:func:`motion.mirep.canonical_targets`, or :class:`~motion.mirep.PoseDecoder` per pose).
+  (:func:`vrfighter.motion.mirep.canonical_targets`, or :class:`~vrfighter.motion.mirep.PoseDecoder` per pose).
 - :class:`Clip`: one strike cut out of a take (segmentation plus the take's annotation sidecar,
-  :mod:`motion.segmentation`, :mod:`motion.annotations`): actor, kind (semantics), hit point,
+  :mod:`vrfighter.motion.segmentation`, :mod:`vrfighter.motion.annotations`): actor, kind (semantics), hit point,
   bounds and hit frame; the clip in the morphology-independent representation (``mi``, capture
   frame, floor at y = 0); the **hit-point trajectory** and its axis-aligned **bounding box**
   in the clip's **root frame at its start** (origin on the floor under the pelvis, Y up, Z the
-  facing direction, X the actor's left; :func:`motion.clustering.root_frames`), and the path of
+  facing direction, X the actor's left; :func:`vrfighter.motion.clustering.root_frames`), and the path of
   the root frame over the clip in that same frame (``root_position``, ``root_yaw``).
 - **Poses** (the rows the search scans): every clip sampled at about :data:`POSE_RATE_HZ`; per
   pose its clip, frame, actor, whether it comes before the hit, its point cloud (the actor's
-  canonical points :data:`~motion.clustering.POSE_POINTS`) in its own root frame (``pose_points``, metres, for the Kovar-Gleicher distance)
+  canonical points :data:`~vrfighter.motion.clustering.POSE_POINTS`) in its own root frame (``pose_points``, metres, for the Kovar-Gleicher distance)
   and its clustering feature on the reference body (``pose_features``).
-- :class:`~motion.clustering.Clustering` of all poses: centroids, members, similar-pose links.
+- :class:`~vrfighter.motion.clustering.Clustering` of all poses: centroids, members, similar-pose links.
 
 Frames and conventions. A pose's root frame: origin (x, 0, z) under its pelvis, axes X (left),
 Y (up), Z (facing) as columns of a rotation; a point ``p`` in root coordinates is
@@ -32,7 +32,7 @@ facing direction is ``(sin yaw, 0, cos yaw)``. ``root_yaw[i]`` / ``root_position
 i's root frame in the start root frame. Metres, seconds, radians.
 
 Building: :func:`build_database` (progress callback; reuses unchanged takes of a previous build,
-see :mod:`motion.dbcache` for the cache file). Takes are every ``.bvh`` and ``.amc`` under the data
+see :mod:`vrfighter.motion.dbcache` for the cache file). Takes are every ``.bvh`` and ``.amc`` under the data
 directory; when one capture is there both as ``.bvh`` and ``.amc`` (CMU ships both) the ``.bvh``
 is used. A take that cannot be read is skipped and listed in :attr:`Database.skipped`; a broken
 annotation sidecar is an error (:class:`DatabaseError`), since skipping it would give wrong clips.
@@ -69,7 +69,7 @@ POSE_RATE_HZ = 30.0
 TAKE_SUFFIXES = (".bvh", ".amc")
 MI_FIELDS = ("root", "pelvis", "chest", "spine", "neck", "clavicle", "limb_n", "swivel", "hand",
              "foot", "toe", "head_top")
-"""The array fields of :class:`~motion.mirep.MIClip`."""
+"""The array fields of :class:`~vrfighter.motion.mirep.MIClip`."""
 DATABASE_VERSION = 1
 """Bumped when what a build computes changes (part of every cache key)."""
 
@@ -112,7 +112,7 @@ def discover_takes(data_dir: str | Path, annotation_dir: str | Path | None = Non
 
     Returns ``(takes, left_out)`` where ``left_out`` lists ``(rel, reason)``: an ``.amc`` whose
     capture is also there as ``.bvh`` in the same dataset folder (same file stem), or an ``.amc``
-    without an ASF. Sidecars are looked up with :func:`motion.annotations.find_sidecar`.
+    without an ASF. Sidecars are looked up with :func:`vrfighter.motion.annotations.find_sidecar`.
     """
     root = Path(data_dir)
     files = sorted(p for p in root.rglob("*") if p.suffix.lower() in TAKE_SUFFIXES and p.is_file())
@@ -236,7 +236,7 @@ class Actor:
     """One performer of the database (see the module docstring).
 
     ``skeleton``/``body_map``/``morphology``: the captured skeleton, metres via ``scale_to_m``;
-    ``layout``: its :class:`~motion.mirep.BodyLayout`, which the takes were encoded with and on
+    ``layout``: its :class:`~vrfighter.motion.mirep.BodyLayout`, which the takes were encoded with and on
     which pose clouds and hit trajectories are decoded; ``character``/``character_layout``: the
     actor as a character (canonical topology, the morphology's mean segment lengths);
     ``takes``: relative paths; ``reference_key``: which standing reference aligned ``layout``
@@ -336,7 +336,7 @@ def pose_stride(fps: float, pose_rate: float = POSE_RATE_HZ) -> int:
 def take_strikes(take: TakeFile, motion: Motion, positions: np.ndarray, rotations: np.ndarray,
                  body_map: BodyMap, params: DetectorParams | None = None) -> list[Strike]:
     """The strikes of a take: automatic detection with its sidecar applied (what
-    :func:`motion.annotations.annotated_strikes` does, reusing this take's forward kinematics).
+    :func:`vrfighter.motion.annotations.annotated_strikes` does, reusing this take's forward kinematics).
     Raises :class:`DatabaseError` for a bad sidecar."""
     sidecar = None
     if take.sidecar is not None:
@@ -478,7 +478,7 @@ class Clip:
         return limb_of(self.kind)
 
     def strike(self) -> Strike:
-        """The clip as the :class:`~motion.strikes.Strike` it was cut from."""
+        """The clip as the :class:`~vrfighter.motion.strikes.Strike` it was cut from."""
         return Strike(self.take, self.kind, self.start, self.hit_frame, self.stop, self.source, self.score)
 
 
@@ -487,7 +487,7 @@ class Database:
     """The built database (see the module docstring). Pose rows ``(N, ...)``: ``pose_clip``,
     ``pose_frame`` (frame within the clip), ``pose_actor``, ``pose_before_hit``, ``pose_points``
     ``(N, P, 3)`` float32, the actor's canonical points in the pose's root frame, ``pose_features``
-    ``(N, 3 P)`` float32 on the reference body (:func:`motion.clustering.pose_features`)."""
+    ``(N, 3 P)`` float32 on the reference body (:func:`vrfighter.motion.clustering.pose_features`)."""
 
     actors: list[Actor]
     clips: list[Clip]
@@ -693,12 +693,12 @@ def build_database(data_dir: str | Path, *, annotation_dir: str | Path | None = 
     """Build the database of the takes under ``data_dir``.
 
     - ``annotation_dir``: where annotation sidecars mirror the data directory (see
-      :mod:`motion.annotations`; sidecars beside the takes are used too);
+      :mod:`vrfighter.motion.annotations`; sidecars beside the takes are used too);
     - ``previous``: a previous build's data (:class:`Previous`); takes whose files, settings and
       actor reference are unchanged are reused, not recomputed, and the clustering is reused when
       nothing it depends on changed;
     - ``progress``: ``progress(done, total, what)``;
-    - ``k`` (clusters; None: :func:`motion.clustering.default_k`), ``n_links``, ``seed``: the
+    - ``k`` (clusters; None: :func:`vrfighter.motion.clustering.default_k`), ``n_links``, ``seed``: the
       clustering; ``pose_rate``: search poses per second of clip; ``detector``: segmentation
       thresholds; ``takes``: only these relative paths (default: every take).
 

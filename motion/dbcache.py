@@ -1,16 +1,16 @@
 """The database cache: one ``.npz`` file, reused per take, verified before use.
 
 :func:`open_database` is what a command calls: it reads the cache (if any), hands what it holds
-to :func:`motion.database.build_database` as the previous build, and writes the cache back when
+to :func:`vrfighter.motion.database.build_database` as the previous build, and writes the cache back when
 anything changed. So
 
 - a **warm** start (nothing changed) loads the arrays and rebuilds no take (hashing the input
   files and making the actors' layouts is all the work);
 - a **changed or added** take file, ASF or annotation sidecar rebuilds only the takes whose key
-  changed (:func:`motion.database.take_key`: the input files' SHA-256, the code version, the
+  changed (:func:`vrfighter.motion.database.take_key`: the input files' SHA-256, the code version, the
   per-take settings), plus the takes of an actor whose standing reference came from it, then
   re-clusters;
-- other code (:data:`CACHE_FORMAT`, :func:`motion.database.code_version`) or other build settings
+- other code (:data:`CACHE_FORMAT`, :func:`vrfighter.motion.database.code_version`) or other build settings
   make the stale entries rebuild;
 - a **corrupt or truncated** cache (unreadable zip, a member whose CRC fails, a content digest
   that does not match, a missing or misshapen array) is never loaded half: :func:`read_cache`
@@ -155,7 +155,7 @@ def cache_arrays(db: Database) -> dict[str, np.ndarray]:
 
 def save_cache(db: Database, path: str | os.PathLike) -> Path:
     """Write ``db`` to ``path`` (folders created; atomic: temporary file, then rename).
-    ValueError for a :meth:`~motion.database.Database.select` subset (its takes and clips differ)."""
+    ValueError for a :meth:`~vrfighter.motion.database.Database.select` subset (its takes and clips differ)."""
     if db.subset:
         raise ValueError("a subset of a database (Database.select) cannot be saved as its cache")
     arrays = cache_arrays(db)
@@ -300,7 +300,7 @@ def open_database(data_dir: str | os.PathLike, cache_path: str | os.PathLike | N
     ``cache`` is the path and ``cache_status`` one of ``"loaded"`` (nothing rebuilt), ``"updated"``
     (some takes rebuilt), ``"built"`` (no usable cache), ``"not cached"`` (no cache path, or it
     could not be written and ``write_errors="warn"``).
-    Raises :class:`~motion.database.DatabaseError` (bad sidecar, no clips) and, with
+    Raises :class:`~vrfighter.motion.database.DatabaseError` (bad sidecar, no clips) and, with
     ``write_errors="raise"``, OSError when the cache cannot be written (with ``"warn"``: a
     :class:`CacheWarning` and the database is still returned).
     """

@@ -1,6 +1,6 @@
 """One entry point to read any motion-capture file we support, chosen by extension.
 
-``.bvh`` -> :func:`motion.bvh.read_bvh`; ``.amc`` -> :func:`motion.asf_amc.load_asf_amc` with its
+``.bvh`` -> :func:`vrfighter.motion.bvh.read_bvh`; ``.amc`` -> :func:`vrfighter.motion.asf_amc.load_asf_amc` with its
 ASF (given, or found beside it); ``.asf`` -> the skeleton alone as a zero-frame motion.
 """
 

@@ -460,7 +460,7 @@ def _unit_or_zero(v: np.ndarray, length: np.ndarray) -> np.ndarray:
 def encode_positions(layout: BodyLayout, positions: np.ndarray, rotations: np.ndarray,
                      fps: float = 120.0) -> MIClip:
     """Encode world positions ``(F, J, 3)`` (m) and world rotations ``(F, J, 3, 3)`` of ``layout``'s
-    skeleton (e.g. from :func:`motion.fk.forward_kinematics`)."""
+    skeleton (e.g. from :func:`vrfighter.motion.fk.forward_kinematics`)."""
     p = positions
     j = layout.points
     f_pelvis = rotations[:, j["pelvis"]] @ layout.a_pelvis

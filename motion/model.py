@@ -1,7 +1,7 @@
 """The data model: a `Skeleton` (joints, parents, offsets) and a `Motion` played on it.
 
 Both keep the file's native length unit and record ``scale_to_m``, the factor that turns it into
-metres; consumers that want metres call :func:`motion.fk.forward_kinematics` (metres by default)
+metres; consumers that want metres call :func:`vrfighter.motion.fk.forward_kinematics` (metres by default)
 or :meth:`Skeleton.offsets_m`. Y is up in every format we read.
 """
 

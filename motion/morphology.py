@@ -1,7 +1,7 @@
 """Morphology: the segment lengths and size of a skeleton, in metres.
 
 What a retargeter and the reach constraints need to know about a performer's body, measured on
-the rest skeleton through its :class:`~motion.bodymap.BodyMap`. Lengths are *bone path lengths*:
+the rest skeleton through its :class:`~vrfighter.motion.bodymap.BodyMap`. Lengths are *bone path lengths*:
 the sum of the rest-offset norms of the joints walked from one body point to the next, so they
 do not depend on the rest pose's joint angles (Bandai's rest pose is not upright, its spine runs
 along +X and its legs along +-X).

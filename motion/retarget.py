@@ -1,6 +1,6 @@
 """Retargeting: replay an actor's clip on another skeleton, then correct the feet.
 
-``retarget`` = :func:`motion.mirep.decode` with the character's lengths, then **feet correction**
+``retarget`` = :func:`vrfighter.motion.mirep.decode` with the character's lengths, then **feet correction**
 done in the representation itself (so the result is still a clip any skeleton can play):
 
 1. the source floor is found (low percentile of the lowest foot point) and mapped to y = 0;

@@ -1,7 +1,7 @@
 """Retrieval: the morphology-aware Search of the method (``../shared/docs/method.md``, "Retrieval").
 
 Given the fighter's current pose (a frame of the morphology-independent representation, on the
-floor) with its :class:`~motion.characters.Character`, and a :class:`Request` (which limb strikes,
+floor) with its :class:`~vrfighter.motion.characters.Character`, and a :class:`Request` (which limb strikes,
 and the target in the fighter's **root frame**: origin on the floor under the pelvis, Y up, Z the
 facing direction, X the fighter's left, metres), :meth:`Retriever.search` returns a
 :class:`Selection`: the clip, actor, start and hit frames, the alignment that fits the clip onto
@@ -10,8 +10,8 @@ the current pose, the predicted hit-point position, every score term and the tim
 The stages (the keys of :attr:`Selection.stages_ms`):
 
 1. ``retarget``: the current pose decoded onto every actor that has candidates (``q_i``: the
-   actor's canonical points :data:`~motion.clustering.POSE_POINTS` in the pose's root frame, by
-   :class:`~motion.mirep.PoseDecoder`), and onto the reference body of the clustering features;
+   actor's canonical points :data:`~vrfighter.motion.clustering.POSE_POINTS` in the pose's root frame, by
+   :class:`~vrfighter.motion.mirep.PoseDecoder`), and onto the reference body of the clustering features;
 2. ``normalize``: the constraint per actor, paper eq. 1: ``c_i = c_v * size_i / size_character``,
    ``size`` the bone path from the pelvis to the hit point (``chain_lengths``: the wrist for a
    punch, the ankle for a kick);
@@ -24,7 +24,7 @@ The stages (the keys of :attr:`Selection.stages_ms`):
    height (heights survive any alignment);
 4. ``pose_distance``: ``d_qr``, the Kovar-Gleicher distance (closed form with ``atan2``; m^2
    over the 21 points) between ``q_i`` and each candidate, with the alignment (rotation about
-   Y, floor translation) that fits it: :func:`motion.alignment.kovar_align` in the exhaustive
+   Y, floor translation) that fits it: :func:`vrfighter.motion.alignment.kovar_align` in the exhaustive
    search, the same closed form as one matrix product over precomputed clouds in the fast one
    (:class:`CloudIndex`; equal to 1e-12);
 5. ``filter``: the constraint brought into the clip's start root frame through the alignment
@@ -55,7 +55,7 @@ target that is not three finite numbers, absurdly far (over :data:`MAX_TARGET_DI
 below the floor, an unknown character name, a current pose that is not a usable frame, a kind
 the database has no clip of.
 
-Frames follow :mod:`motion.database`: yaw about +Y, 0 along +Z; a clip's ``trajectory`` is in
+Frames follow :mod:`vrfighter.motion.database`: yaw about +Y, 0 along +Z; a clip's ``trajectory`` is in
 its start root frame; ``Clip.root_yaw[f]``/``root_position[f]`` place frame f's root frame in
 it; ``pose_points`` are in each pose's own root frame; an alignment maps a pose's root frame onto
 the fighter's: ``p -> R_y(theta) p + (x0, 0, z0)``.
@@ -167,7 +167,7 @@ class Weights:
     The paper found its pose distances about 30 times its constraint distances "in an average
     scale" and set its two weights at initialisation to balance them. Ours come out about 4.7
     times (the mean ``d_qr`` over the mean ``d_cr`` of the candidates that pass the filter, over
-    ``bench.bench_retrieval``'s request set; ``retrieval_raw_ratio``), so the default
+    ``vrfighter.bench.bench_retrieval``'s request set; ``retrieval_raw_ratio``), so the default
     ``constraint = 4.5`` gives both terms the same weight on average, as the paper's weights do.
     :meth:`pose_dominant` is the other reading of the paper's remark (the weighted pose term 30
     times the constraint term): it picks smoother starts but strikes that land farther off.
@@ -327,7 +327,7 @@ class Selection:
 
 def fit_pair(target: Sequence[Sequence[float]], cloud: Sequence[Sequence[float]]) -> Fit:
     """The Kovar-Gleicher alignment of ``cloud`` onto ``target`` (unit weights) in plain floats:
-    :func:`motion.alignment.kovar_align`'s closed form for the one pair a search aligns at the
+    :func:`vrfighter.motion.alignment.kovar_align`'s closed form for the one pair a search aligns at the
     end, where NumPy's cost per call would be most of the time (tests check they agree)."""
     n = len(target)
     sx = sz = sxp = szp = s_sin = s_cos = 0.0
@@ -349,7 +349,7 @@ class CloudIndex:
     """Point clouds ``(K, P, 3)`` laid out so that the Kovar-Gleicher fit of a query cloud to
     many of them is one matrix product (unit weights).
 
-    :func:`motion.alignment.kovar_align`'s closed form with the query centred on the floor
+    :func:`vrfighter.motion.alignment.kovar_align`'s closed form with the query centred on the floor
     (``x~ = x - X / P``): ``s_cos = sum(x~ x' + z~ z')``, ``s_sin = sum(x~ z' - x' z~)``,
     ``D = sum (y - y')^2 + spread + spread' - 2 hypot(s_sin, s_cos)``. What does not depend on
     the query (``spread' + sum y'^2``, ``X'``, ``Z'``) is computed once; the three sums that do
@@ -416,7 +416,7 @@ class CloudIndex:
     def align(self, queries: np.ndarray, rows=None, which=None
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(distance, theta, x0, z0)`` fitting every cloud (or ``rows``) onto its query, as
-        :func:`motion.alignment.kovar_align` (``queries``/``which`` as in :meth:`distances`)."""
+        :func:`vrfighter.motion.alignment.kovar_align` (``queries``/``which`` as in :meth:`distances`)."""
         s, fixed, plain, own = self._sums(queries, rows, which)
         d = (fixed + own[:, 0]) - 2.0 * (s[:, 2] + np.hypot(s[:, 1], s[:, 0]))
         theta = np.arctan2(s[:, 1], s[:, 0])
@@ -444,7 +444,7 @@ class CloudIndex:
 
 def _root_axes(m) -> tuple[float, float]:
     """The facing direction (zx, zz) of the root frame of a pelvis frame given row-major (9
-    floats): :func:`motion.clustering.facing` in plain floats."""
+    floats): :func:`vrfighter.motion.clustering.facing` in plain floats."""
     zx, zz = m[2], m[8]            # the pelvis Z axis on the floor
     fx, fz = -m[6], m[0]           # X x up: the forward direction its lateral axis implies
     nz = max(math.sqrt(zx * zx + zz * zz), 1e-12)
@@ -469,7 +469,7 @@ class _Body:
 
     def local(self, row: list[float], n_spine: int, n_neck: int, facing: tuple[float, float],
               origin_row: list[float] | None = None) -> list[tuple[float, float, float]]:
-        """The pose points of one packed frame (:func:`motion.mirep.pack`) in a root frame: its
+        """The pose points of one packed frame (:func:`vrfighter.motion.mirep.pack`) in a root frame: its
         own (origin on the floor under its pelvis, ``facing``) or that of ``origin_row``'s pose."""
         pos = self.decoder.positions_from_row(row, n_spine, n_neck)
         ls = self.leg_scale
@@ -539,7 +539,7 @@ def _concat(parts: list[_Scored]) -> _Scored:
 
 
 class Retriever:
-    """The search over one :class:`~motion.database.Database` (arrays prepared once).
+    """The search over one :class:`~vrfighter.motion.database.Database` (arrays prepared once).
 
     ``characters``: name -> Character, so that the searches accept a character by name (the
     supervisor's library); ``params``: :class:`SearchParams`. It caches per character, so use
@@ -1081,8 +1081,8 @@ def pose_of_clip(clip, frame: int = 0) -> MIClip:
 
 def pose_of_motion(motion: Motion, frame: int) -> MIClip:
     """Frame ``frame`` of any take as a one-frame current pose: encoded on its own skeleton
-    (:func:`motion.mirep.encode`) and put on the floor as the database puts its clips
-    (:func:`motion.retarget.floor_height` of the whole take). RequestError for a frame outside
+    (:func:`vrfighter.motion.mirep.encode`) and put on the floor as the database puts its clips
+    (:func:`vrfighter.motion.retarget.floor_height` of the whole take). RequestError for a frame outside
     the take."""
     from .fk import forward_kinematics
     from .retarget import floor_height

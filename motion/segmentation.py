@@ -4,10 +4,10 @@ Public API (stable; the database builds on it):
 
 - :func:`detect_strikes` ``(motion, take, *, positions=None, rotations=None, body_map=None,
   params=None, kinds=KINDS) -> list[Strike]``: every strike of one take, sorted by hit frame,
-  as :class:`motion.strikes.Strike` with ``source="auto"`` and ``score`` in [0, 1]. ``take`` is
+  as :class:`vrfighter.motion.strikes.Strike` with ``source="auto"`` and ``score`` in [0, 1]. ``take`` is
   copied into each Strike (the take's path relative to the data directory). ``positions`` and
   ``rotations`` (``(F, J, 3)`` metres and ``(F, J, 3, 3)``, from
-  :func:`motion.fk.forward_kinematics`) may be passed when the caller has them already.
+  :func:`vrfighter.motion.fk.forward_kinematics`) may be passed when the caller has them already.
 - :func:`take_signals` ``(motion, *, positions=None, rotations=None, body_map=None,
   floor_percentile=2.0) -> TakeSignals``: the per-frame signals the detector reads (limb
   extensions, directions, speeds, heights, facing, support), for reports and tests.
@@ -412,7 +412,7 @@ def detect_strikes(motion: Motion, take: str, *, positions: np.ndarray | None = 
     """Every strike of ``motion``, sorted by hit frame (see the module docstring).
 
     ``kinds`` restricts the search (kicks are still detected to drop the arm swings of kicks).
-    Raises :class:`motion.errors.BodyMapError` when the skeleton lacks canonical points.
+    Raises :class:`vrfighter.motion.errors.BodyMapError` when the skeleton lacks canonical points.
     """
     prm = params or DetectorParams()
     unknown = [k for k in kinds if k not in KINDS]

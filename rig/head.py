@@ -14,7 +14,7 @@ Per tracker frame (all in the room frame of ``architecture.md``, metres):
    marker does not shift it; the eyes are ``eye_centre_mm`` +- ``ipd_mm / 2`` along the glasses'
    X axis.
 2. **Filter and predict** (:class:`HeadTracker`, a small state machine fed with times): a One
-   Euro filter on the target and one on the orientation (:mod:`rig.filters`), then
+   Euro filter on the target and one on the orientation (:mod:`vrfighter.rig.filters`), then
    constant-velocity prediction ``prediction_s`` ahead. Status: ``tracked`` (a fit this frame),
    ``coasting`` (no fit for at most ``coast_s``: the last filtered state extrapolated), ``lost``
    (longer: the state frozen where coasting ended; the filters restart on the next fit).
@@ -362,7 +362,7 @@ class HeadSolver:
 
     # -- public ------------------------------------------------------------------------------
     def measure(self, frame) -> Measurement | None:
-        """The glasses from a :class:`drivers.dtrack.Frame` (6d body first if allowed, else 3d)."""
+        """The glasses from a :class:`vrfighter.drivers.dtrack.Frame` (6d body first if allowed, else 3d)."""
         if self._use_6d and frame.bodies:
             for body in frame.bodies:
                 if body.id == self.body_id and body.quality >= 0.0:
@@ -476,7 +476,7 @@ class HeadState:
 class HeadTracker:
     """Tracker frames in, :class:`HeadState` out; no clock of its own (pass the time in).
 
-    ``update(frame, t)``: ``frame`` a :class:`drivers.dtrack.Frame` (or None when a frame was
+    ``update(frame, t)``: ``frame`` a :class:`vrfighter.drivers.dtrack.Frame` (or None when a frame was
     expected but did not come), ``t`` its time in seconds (arrival time on a monotonic clock, or
     the frame's own time stamp). Returns the state for ``t + prediction_s``.
     """

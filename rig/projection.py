@@ -221,7 +221,7 @@ def off_axis(lower_left: Vec3, lower_right: Vec3, upper_left: Vec3, eye: Vec3,
 
 def for_screen(screen, eye: Vec3, near: float = DEFAULT_NEAR_M, far: float = DEFAULT_FAR_M) -> OffAxis:
     """:func:`off_axis` for anything with ``lower_left``, ``lower_right``, ``upper_left``
-    attributes (a :class:`rig.rigfile.Screen`)."""
+    attributes (a :class:`vrfighter.rig.rigfile.Screen`)."""
     return off_axis(screen.lower_left, screen.lower_right, screen.upper_left, eye, near, far)
 
 

@@ -35,7 +35,7 @@ Schema (``?`` = optional, with its default)::
                    from the user's head the fighter strikes from), character? "",
                    head_radius_m? 0.12 (a strike whose hit point lands this near the tracked
                    head target is a hit, else a miss)
-    [supervisor]?  [supervisor.keys]? key name -> command (as ``drivers.keypad``)
+    [supervisor]?  [supervisor.keys]? key name -> command (as ``vrfighter.drivers.keypad``)
     [log]?         directory? "vrfighter-logs", csv? true
     [devices]?     [devices.emitter]? [devices.keypad]? [devices.trigger]?: the tables the
                    hardware drivers read (fields in :data:`DEVICE_FIELDS`), plus enabled? true
@@ -70,7 +70,7 @@ PRESENTERS = ("quad", "frame-sequential", "side-by-side", "side-by-side-half", "
               "anaglyph", "mono")
 CALIBRATION_MODES = ("normal", "powerwall")
 HEAD_SOURCES = ("auto", "6d", "3d")
-#: The supervisor commands (mirrors ``drivers.keypad.Command``); ``select_character N`` takes N >= 1.
+#: The supervisor commands (mirrors ``vrfighter.drivers.keypad.Command``); ``select_character N`` takes N >= 1.
 SUPERVISOR_COMMANDS = ("left_punch", "right_punch", "left_kick", "right_kick", "next_character",
                        "previous_character", "select_character", "toggle_follow", "toggle_pause",
                        "mark", "reset_position", "quit")
@@ -220,7 +220,7 @@ class Glasses:
 
 @dataclass(frozen=True)
 class HeadConfig:
-    """How the head is computed from tracker frames (see :mod:`rig.head`)."""
+    """How the head is computed from tracker frames (see :mod:`vrfighter.rig.head`)."""
 
     source: str = "auto"
     min_markers: int = 3

@@ -1,13 +1,13 @@
 """The fighter's body in the room: the behaviour's root pose joined to the per-frame adaptation.
 
-No threads, no clock, no I/O: :class:`Animator` owns one :class:`motion.adaptation.Adapter` and
+No threads, no clock, no I/O: :class:`Animator` owns one :class:`vrfighter.motion.adaptation.Adapter` and
 the placement of the adapter's world in the room, and turns what the behaviour
-(:class:`runtime.fighter.Fighter`) decides into joint positions in the room frame.
+(:class:`vrfighter.runtime.fighter.Fighter`) decides into joint positions in the room frame.
 
 Frames (metres, radians, Y up, floor y = 0):
 
 - **room**: the rig's frame (architecture.md).
-- **stage** (W): the adapter's world. ``base`` (a :class:`~runtime.fighter.RootPose`) maps it
+- **stage** (W): the adapter's world. ``base`` (a :class:`~vrfighter.runtime.fighter.RootPose`) maps it
   into the room, ``p_room = R_y(base.yaw) p_W + base.position``.
 - the adapter's **root frame** A (floor origin under the pelvis and facing, in W), which the
   strike clips move (a punch steps in). The fighter's actual root in the room is
@@ -27,8 +27,8 @@ from typing import Mapping
 
 import numpy as np
 
-from motion.adaptation import Adapter, Body, HitEvent
-from motion.characters import Character
+from vrfighter.motion.adaptation import Adapter, Body, HitEvent
+from vrfighter.motion.characters import Character
 
 from .fighter import RootPose, wrap_angle
 
@@ -57,7 +57,7 @@ def to_room_array(base: RootPose, points: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class Snapshot:
     """What a search starts from, taken in the frame a strike is asked for: the current pose (a
-    one-frame :class:`~motion.mirep.MIClip` in the stage), the adapter's root frame and the
+    one-frame :class:`~vrfighter.motion.mirep.MIClip` in the stage), the adapter's root frame and the
     stage placement then."""
 
     pose: object
@@ -69,7 +69,7 @@ class Snapshot:
         return compose(self.base, *self.root_frame)
 
     def target_local(self, p_room) -> tuple[float, float, float]:
-        """A room point in the snapshot's root frame (what :class:`motion.retrieval.Request` takes)."""
+        """A room point in the snapshot's root frame (what :class:`vrfighter.motion.retrieval.Request` takes)."""
         return self.root.to_root(p_room)
 
 
@@ -103,9 +103,9 @@ class AnimFrame:
 class Animator:
     """One fighter's adaptation placed in the room (module docstring).
 
-    ``characters``: name -> :class:`~motion.characters.Character` (bodies are built on first
+    ``characters``: name -> :class:`~vrfighter.motion.characters.Character` (bodies are built on first
     use and kept); ``character``: the starting one; ``guard``: the guard pose clip
-    (:func:`motion.retrieval.guard_pose`); ``root``: the starting root pose in the room.
+    (:func:`vrfighter.motion.retrieval.guard_pose`); ``root``: the starting root pose in the room.
     """
 
     def __init__(self, characters: Mapping[str, Character], character: str, guard, root: RootPose):

@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from vrfighter import __version__
+
 from . import (cmd_bench, cmd_calibrate, cmd_characters, cmd_data, cmd_db, cmd_devices, cmd_motion, cmd_render, cmd_report,
                cmd_run, cmd_sim,
                cmd_strikes, cmd_tracker)
@@ -22,6 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vrfighter",
         description="VR kung-fu fighter rig: motion core, tracker, renderer and runtime.")
+    parser.add_argument("--version", action="version", version=f"vrfighter {__version__}")
     parser.add_argument("--data", metavar="DIR",
                         help="motion-capture data directory (default: $VRFIGHTER_DATA, "
                              "../shared/mocap beside the checkout, then the user cache)")

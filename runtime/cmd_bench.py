@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
-from bench import (bench_adaptation, bench_db, bench_devices, bench_dtrack, bench_io, bench_mirep, bench_render,
+from vrfighter.bench import (bench_adaptation, bench_db, bench_devices, bench_dtrack, bench_io, bench_mirep, bench_render,
                    bench_retrieval, bench_rig, bench_runtime)
 
 from .datadir import DataDirError, resolve_data_dir

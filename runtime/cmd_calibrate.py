@@ -27,17 +27,17 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration import glasses as glasses_cal
-from calibration import room as room_cal
-from calibration import screens as screens_cal
-from calibration.errors import CalibrationError
-from calibration.measure import (body_poses, marker_cloud, marker_frames, parse_pointer, pointer_track,
+from vrfighter.calibration import glasses as glasses_cal
+from vrfighter.calibration import room as room_cal
+from vrfighter.calibration import screens as screens_cal
+from vrfighter.calibration.errors import CalibrationError
+from vrfighter.calibration.measure import (body_poses, marker_cloud, marker_frames, parse_pointer, pointer_track,
                                  still_periods)
-from calibration.procedures import (Refused, apply_glasses, apply_room, apply_screens, read_corners,
+from vrfighter.calibration.procedures import (Refused, apply_glasses, apply_room, apply_screens, read_corners,
                                     read_points, room_from_markers, room_from_points, room_from_pointer,
                                     screens_from_corners, screens_from_pointer, write_rig)
-from rig.projection import eye_distance
-from rig.rigfile import (DEVICE_FIELDS, Rig, RigFileError, dump_rig, load_rig, resolve_rig_path, shipped_dir,
+from vrfighter.rig.projection import eye_distance
+from vrfighter.rig.rigfile import (DEVICE_FIELDS, Rig, RigFileError, dump_rig, load_rig, resolve_rig_path, shipped_dir,
                          shipped_rigs)
 
 
@@ -141,8 +141,8 @@ def _frames(args, rig: Rig) -> tuple[list, list]:
     if args.recording and args.live:
         raise UsageError("give --recording or --live, not both")
     if args.recording:
-        from drivers.dtrack import parse
-        from drivers.recording import RecordingError, read_recording
+        from vrfighter.drivers.dtrack import parse
+        from vrfighter.drivers.recording import RecordingError, read_recording
         try:
             rec = read_recording(args.recording)
         except (RecordingError, OSError) as err:
@@ -155,7 +155,7 @@ def _frames(args, rig: Rig) -> tuple[list, list]:
 
 
 def _receive(rig: Rig, seconds: float) -> tuple[list, list]:
-    from drivers.receiver import Receiver
+    from vrfighter.drivers.receiver import Receiver
     t = rig.tracker
     frames, times = [], []
     try:
@@ -340,7 +340,7 @@ def _device_problems(rig: Rig) -> list[str]:
     """What the drivers themselves say about their tables (if they are installed)."""
     out = []
     try:
-        from drivers import keypad
+        from vrfighter.drivers import keypad
         for where, table in (("supervisor.keys", rig.supervisor.keys),
                              ("devices.keypad.keys", rig.devices.keypad.options.get("keys"))):
             if table:
@@ -351,7 +351,7 @@ def _device_problems(rig: Rig) -> list[str]:
     except ImportError:
         pass
     try:
-        from drivers import trigger
+        from vrfighter.drivers import trigger
         codes = rig.devices.trigger.options.get("codes")
         if codes:
             try:
@@ -361,7 +361,7 @@ def _device_problems(rig: Rig) -> list[str]:
     except ImportError:
         pass
     try:
-        from drivers import emitter
+        from vrfighter.drivers import emitter
         hz = rig.devices.emitter.options.get("refresh_hz")
         if rig.devices.emitter.enabled and hz is not None:
             try:

@@ -5,11 +5,11 @@ from __future__ import annotations
 import json
 import sys
 
-from calibration.library import CHARACTERS_FILE
-from motion.characters import SEGMENTS, Character, CharacterError, character_from_skeleton, \
+from vrfighter.calibration.library import CHARACTERS_FILE
+from vrfighter.motion.characters import SEGMENTS, Character, CharacterError, character_from_skeleton, \
     load_characters
-from motion.errors import BodyMapError, MotionFormatError
-from motion.io import load_motion
+from vrfighter.motion.errors import BodyMapError, MotionFormatError
+from vrfighter.motion.io import load_motion
 
 
 def register(sub) -> None:

@@ -2,7 +2,7 @@
 
 - ``vrfighter db build [--data DIR] [--out FILE] [--annotations DIR] [--clusters K] [--rebuild]``:
   build (or bring up to date) the database of the data directory and write its cache
-  (:mod:`motion.dbcache`), with a progress bar on stderr. Only takes whose files changed are
+  (:mod:`vrfighter.motion.dbcache`), with a progress bar on stderr. Only takes whose files changed are
   rebuilt unless ``--rebuild``.
 - ``vrfighter db info [--data DIR] [--db FILE] [--json]``: clips, actors with heights, clips per
   kind, poses, clusters, build time. ``--json`` prints exactly ``clips``, ``actors`` (``name``,
@@ -13,7 +13,7 @@
   start root frames (top and side views), and contact sheets of every clip's hit pose.
 
 The cache file defaults to ``<user cache>/vrfighter/db/<data folder>-<digest>.npz`` (beside the
-``mocap`` folder of :func:`runtime.datadir.user_cache_dir`), one per data directory; ``info`` and
+``mocap`` folder of :func:`vrfighter.runtime.datadir.user_cache_dir`), one per data directory; ``info`` and
 ``report`` build it first when it is missing or stale. Exit codes: 0 done, 2 bad input (no data
 directory, a bad annotation sidecar, no clips, an unwritable output).
 """
@@ -31,10 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-from motion.clustering import POSE_POINTS, cloud
-from motion.database import Database, DatabaseError
-from motion.dbcache import CacheWarning, open_database
-from motion.strikes import KINDS
+from vrfighter.motion.clustering import POSE_POINTS, cloud
+from vrfighter.motion.database import Database, DatabaseError
+from vrfighter.motion.dbcache import CacheWarning, open_database
+from vrfighter.motion.strikes import KINDS
 
 from .datadir import DataDirError, resolve_data_dir, user_cache_dir
 
@@ -100,7 +100,7 @@ def _error(message: str) -> int:
 
 def default_cache_path(data_dir: Path, cache_root: Path | None = None) -> Path:
     """``<cache root>/db/<data folder name>-<12 hex of its absolute path>.npz``; the cache root is
-    the folder holding the user cache's ``mocap`` folder (:func:`runtime.datadir.user_cache_dir`)."""
+    the folder holding the user cache's ``mocap`` folder (:func:`vrfighter.runtime.datadir.user_cache_dir`)."""
     root = cache_root if cache_root is not None else user_cache_dir().parent
     absolute = str(Path(data_dir).resolve())
     name = re.sub(r"[^A-Za-z0-9_.-]+", "_", Path(absolute).name or "data")

@@ -21,9 +21,9 @@ import tomllib
 from dataclasses import asdict, dataclass, field
 from typing import Mapping
 
-from drivers import emitter as emitter_driver
-from drivers import keypad as keypad_driver
-from drivers import trigger as trigger_driver
+from vrfighter.drivers import emitter as emitter_driver
+from vrfighter.drivers import keypad as keypad_driver
+from vrfighter.drivers import trigger as trigger_driver
 
 DEVICE_KINDS = ("emitter", "keypad", "trigger")
 
@@ -50,7 +50,7 @@ def device_tables(rig) -> dict[str, Mapping | None]:
     """The ``emitter``/``keypad``/``trigger`` tables of a rig, ``None`` for each one not in use.
 
     ``rig``: a parsed rig file (a mapping; tables at the top level or under ``devices``), or a
-    loaded rig object whose ``devices.<kind>`` have ``enabled`` and ``options`` (``rig.rigfile``).
+    loaded rig object whose ``devices.<kind>`` have ``enabled`` and ``options`` (``vrfighter.rig.rigfile``).
     A table with ``enabled = false``, or an emitter of ``kind = "none"``, counts as not in use.
     """
     tables: dict[str, Mapping | None] = {}
@@ -115,7 +115,7 @@ def open_optional_devices(rig, *, usb_backend=None, keypad_opener=None,
     is present; the keypad is started whenever configured, present or not (its reader keeps
     retrying, so it may be plugged in later); the trigger port is opened. ``keypad_opener`` and
     ``usb_backend`` replace hidapi and libusb in tests; ``emitter_options`` are extra keyword
-    arguments for :func:`drivers.emitter.open_emitter`. The caller prints :func:`absent_line`
+    arguments for :func:`vrfighter.drivers.emitter.open_emitter`. The caller prints :func:`absent_line`
     of the result's ``statuses`` once.
     """
     tables = device_tables(rig)

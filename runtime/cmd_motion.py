@@ -10,11 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-from motion.bodymap import find_body_map, load_body_map_override
-from motion.errors import BodyMapError, MotionFormatError
-from motion.fk import forward_kinematics
-from motion.io import load_motion, motion_format
-from motion.morphology import measure
+from vrfighter.motion.bodymap import find_body_map, load_body_map_override
+from vrfighter.motion.errors import BodyMapError, MotionFormatError
+from vrfighter.motion.fk import forward_kinematics
+from vrfighter.motion.io import load_motion, motion_format
+from vrfighter.motion.morphology import measure
 
 
 def register(sub) -> None:
@@ -158,8 +158,8 @@ def export_csv(motion, out, units: str = "m") -> None:
 def character_skeleton(name: str, library: str | None = None):
     """The skeleton of a library character, or of an actor given as a motion file (canonical
     topology with that actor's segment lengths). Raises CharacterError / MotionFormatError."""
-    from calibration.library import CHARACTERS_FILE
-    from motion.characters import build_skeleton, character_from_skeleton, find_character, load_characters
+    from vrfighter.calibration.library import CHARACTERS_FILE
+    from vrfighter.motion.characters import build_skeleton, character_from_skeleton, find_character, load_characters
 
     if Path(name).suffix.lower() in (".bvh", ".amc", ".asf") and Path(name).exists():
         actor = load_motion(name)
@@ -169,10 +169,10 @@ def character_skeleton(name: str, library: str | None = None):
 
 def run_retarget(args) -> int:
     """``vrfighter motion retarget``: exit 0, or 2 for unreadable input or an unknown character."""
-    from motion.bvh import write_bvh
-    from motion.characters import CharacterError
-    from motion.mirep import layout_of
-    from motion.retarget import retarget
+    from vrfighter.motion.bvh import write_bvh
+    from vrfighter.motion.characters import CharacterError
+    from vrfighter.motion.mirep import layout_of
+    from vrfighter.motion.retarget import retarget
 
     try:
         motion = _load(args)

@@ -7,17 +7,17 @@
                        [--data DIR] [--db FILE] [--annotations DIR] [--characters FILE]
 
 - ``--character``: a character of the library (``--characters FILE``, default the shipped
-  :data:`calibration.library.CHARACTERS_FILE`);
+  :data:`vrfighter.calibration.library.CHARACTERS_FILE`);
 - ``--limb``: ``left_hand``, ``right_hand``, ``left_foot`` or ``right_foot`` (the strike kinds
   ``left_punch`` ... are accepted too);
 - ``--target X Y Z``: the target in the fighter's root frame, metres (origin on the floor under
   the pelvis, Y up, Z the facing direction, X the fighter's left);
 - ``--from-pose``: the fighter's current pose: ``guard`` (default: the database's typical guard,
-  :func:`motion.retrieval.guard_pose`), ``FILE:FRAME`` (a frame of a BVH or AMC take; a relative
+  :func:`vrfighter.motion.retrieval.guard_pose`), ``FILE:FRAME`` (a frame of a BVH or AMC take; a relative
   path is looked up in the working folder, then in the data directory) or ``CLIP:FRAME`` (a
   frame of a database clip, by the name ``db query`` prints);
 - ``--exhaustive``: the reference search over every pose instead of the fast one;
-- ``--json``: one object (:meth:`motion.retrieval.Selection.to_json`): at least ``clip``,
+- ``--json``: one object (:meth:`vrfighter.motion.retrieval.Selection.to_json`): at least ``clip``,
   ``actor``, ``kind``, ``start_frame``, ``hit_frame``, ``score``, ``predicted_hit``,
   ``fallback``, ``search_ms``.
 
@@ -26,7 +26,7 @@ the user cache's file for the data directory). Exit codes: 0 done, 2 bad input (
 unknown character or limb, a target that is not finite or is absurdly far, a pose file or frame
 that cannot be used), each with a message on stderr.
 
-The ``db`` group belongs to :mod:`runtime.cmd_db`: it adds this subcommand by calling
+The ``db`` group belongs to :mod:`vrfighter.runtime.cmd_db`: it adds this subcommand by calling
 :func:`register_query` with its sub-parsers; :func:`register` adds the same command as
 ``vrfighter query`` (an alias, for tests and for a ``db`` group that does not have it yet).
 """
@@ -40,12 +40,12 @@ import sys
 import warnings
 from pathlib import Path
 
-from motion.characters import CharacterError, find_character, load_characters
-from motion.database import DatabaseError
-from motion.dbcache import CacheWarning, open_database
-from motion.errors import BodyMapError, MotionFormatError
-from motion.io import load_motion
-from motion.retrieval import LIMBS, STAGES, Request, RequestError, Retriever, guard_pose, pose_of_motion
+from vrfighter.motion.characters import CharacterError, find_character, load_characters
+from vrfighter.motion.database import DatabaseError
+from vrfighter.motion.dbcache import CacheWarning, open_database
+from vrfighter.motion.errors import BodyMapError, MotionFormatError
+from vrfighter.motion.io import load_motion
+from vrfighter.motion.retrieval import LIMBS, STAGES, Request, RequestError, Retriever, guard_pose, pose_of_motion
 
 from .datadir import DataDirError, resolve_data_dir
 
@@ -134,7 +134,7 @@ def current_pose(db, spec: str, data_dir: Path):
 def run_query(args) -> int:
     """``vrfighter db query``."""
     try:
-        from calibration.library import CHARACTERS_FILE
+        from vrfighter.calibration.library import CHARACTERS_FILE
 
         library = load_characters(args.characters or CHARACTERS_FILE)
         character = find_character(library, args.character)

@@ -19,7 +19,7 @@ import json
 import sys
 from pathlib import Path
 
-from motion.errors import MotionFormatError
+from vrfighter.motion.errors import MotionFormatError
 
 
 def register(sub) -> None:
@@ -86,8 +86,8 @@ def character_colour(name: str | None) -> tuple[tuple[float, float, float], str]
         return CHARACTER_COLOURS["default"], "default"
     known: list[str] = []
     try:
-        from calibration.library import CHARACTERS_FILE
-        from motion.characters import load_characters
+        from vrfighter.calibration.library import CHARACTERS_FILE
+        from vrfighter.motion.characters import load_characters
 
         characters = load_characters(CHARACTERS_FILE)
         if name in characters:
@@ -104,8 +104,8 @@ def character_colour(name: str | None) -> tuple[tuple[float, float, float], str]
 
 def run(args) -> int:
     """Render and write the PNG; exit 0, or 2 with one ``error:`` line for any bad input."""
-    from rig.projection import ProjectionError
-    from rig.rigfile import RigFileError
+    from vrfighter.rig.projection import ProjectionError
+    from vrfighter.rig.rigfile import RigFileError
 
     from .render.context import RenderContextError
     from .render.still import (StillError, load_still_rig, mannequin, parse_pose_spec, pick_screen,

@@ -23,14 +23,14 @@ from contextlib import ExitStack
 
 from scipy.spatial.transform import Rotation
 
-from drivers.recording import RecordingError, read_recording
-from sim.command_server import DEFAULT_COMMAND_PORT, CommandServer, ControllerState
-from sim.constellation import (ConstellationError, GlassesBody, MarkerModel, parse_marker_indices,
+from vrfighter.drivers.recording import RecordingError, read_recording
+from vrfighter.sim.command_server import DEFAULT_COMMAND_PORT, CommandServer, ControllerState
+from vrfighter.sim.constellation import (ConstellationError, GlassesBody, MarkerModel, parse_marker_indices,
                                parse_occlusion)
-from sim.head_motion import HEAD_CSV_COLUMNS, HeadTrackError, motion_from_name
-from sim.room import TrackerToRoom
-from sim.sender import DEFAULT_DATA_PORT, SendStats, UdpSender, is_multicast
-from sim.tracker import (MAX_RATE_HZ, SimConfig, SimFrame, SimTracker, replay_items, run_stream,
+from vrfighter.sim.head_motion import HEAD_CSV_COLUMNS, HeadTrackError, motion_from_name
+from vrfighter.sim.room import TrackerToRoom
+from vrfighter.sim.sender import DEFAULT_DATA_PORT, SendStats, UdpSender, is_multicast
+from vrfighter.sim.tracker import (MAX_RATE_HZ, SimConfig, SimFrame, SimTracker, replay_items, run_stream,
                         seconds_of_day, stream_items)
 
 
@@ -151,7 +151,7 @@ def build_config(args) -> SimConfig:
 
 def load_replay(path: str) -> list[tuple[float, bytes]]:
     """``(t, datagram)`` pairs of a recording from ``vrfighter tracker record`` (``t`` in seconds
-    since the first datagram), read with ``drivers.recording.read_recording``."""
+    since the first datagram), read with ``vrfighter.drivers.recording.read_recording``."""
     try:
         recording = read_recording(path)
     except (OSError, RecordingError) as err:

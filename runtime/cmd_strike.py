@@ -40,13 +40,13 @@ def register(sub) -> None:
 def run(args) -> int:
     import numpy as np
 
-    from calibration.library import CHARACTERS_FILE
-    from motion.adaptation import Adapter, unpack
-    from motion.bvh import write_bvh
-    from motion.characters import CharacterError, find_character, load_characters
-    from motion.dbcache import open_database
-    from motion.mirep import decode
-    from motion.retrieval import Request, RequestError, Retriever, guard_pose
+    from vrfighter.calibration.library import CHARACTERS_FILE
+    from vrfighter.motion.adaptation import Adapter, unpack
+    from vrfighter.motion.bvh import write_bvh
+    from vrfighter.motion.characters import CharacterError, find_character, load_characters
+    from vrfighter.motion.dbcache import open_database
+    from vrfighter.motion.mirep import decode
+    from vrfighter.motion.retrieval import Request, RequestError, Retriever, guard_pose
 
     from .datadir import DataDirError, resolve_data_dir
 

@@ -5,13 +5,13 @@ a starting annotation sidecar.
 [--annotations DIR] [--no-sidecar] [--asf SKELETON.asf] [--scale M_PER_UNIT]``
 
 - the take's name (``take`` of every strike) is FILE's path relative to the data directory
-  (``--data``, ``$VRFIGHTER_DATA``, ``../shared/mocap``; see :mod:`runtime.datadir`) when FILE is
+  (``--data``, ``$VRFIGHTER_DATA``, ``../shared/mocap``; see :mod:`vrfighter.runtime.datadir`) when FILE is
   inside it, else FILE's name;
-- the take's sidecar, if any, is applied (:func:`motion.annotations.annotated_strikes`: first
+- the take's sidecar, if any, is applied (:func:`vrfighter.motion.annotations.annotated_strikes`: first
   ``--annotations DIR``, then ``FILE.strikes.toml`` beside the take); ``--no-sidecar`` shows the
   automatic detection alone;
 - ``--write-sidecar PATH`` writes what is shown as a sidecar (``mode = "replace"``) to PATH;
-  ``--write-sidecar-to DIR`` writes it where :func:`motion.annotations.sidecar_path` puts it in
+  ``--write-sidecar-to DIR`` writes it where :func:`vrfighter.motion.annotations.sidecar_path` puts it in
   the annotation directory DIR (``DIR/<take>.strikes.toml``), the file the next run picks up with
   ``--annotations DIR``.
 
@@ -25,12 +25,12 @@ import json
 import sys
 from pathlib import Path
 
-from motion.annotations import (AnnotationError, annotated_strikes, find_sidecar, sidecar_path,
+from vrfighter.motion.annotations import (AnnotationError, annotated_strikes, find_sidecar, sidecar_path,
                                 write_sidecar)
-from motion.errors import BodyMapError, MotionFormatError
-from motion.fk import forward_kinematics
-from motion.io import load_motion
-from motion.segmentation import SEGMENTATION_VERSION, detect_strikes
+from vrfighter.motion.errors import BodyMapError, MotionFormatError
+from vrfighter.motion.fk import forward_kinematics
+from vrfighter.motion.io import load_motion
+from vrfighter.motion.segmentation import SEGMENTATION_VERSION, detect_strikes
 
 from . import datadir
 

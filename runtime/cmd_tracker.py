@@ -8,7 +8,7 @@
   booleans), ``errors`` (``{line, column, reason}``) and ``source`` ("host:port"). Tracking
   lost/reacquired events and the final counters go to stderr.
 - ``vrfighter tracker record --port P --out FILE [--count N | --duration S] [...]``: store every
-  accepted datagram with its arrival time (format: :mod:`drivers.recording`); replay it with
+  accepted datagram with its arrival time (format: :mod:`vrfighter.drivers.recording`); replay it with
   ``vrfighter sim-tracker --replay FILE``.
 
 Exit codes: 0 done; 1 nothing arrived within ``--timeout``; 2 bad arguments or the port cannot
@@ -22,9 +22,9 @@ import json
 import sys
 import time
 
-from drivers.dtrack import to_json_dict
-from drivers.receiver import DEFAULT_PORT, Receiver
-from drivers.recording import RecordingWriter
+from vrfighter.drivers.dtrack import to_json_dict
+from vrfighter.drivers.receiver import DEFAULT_PORT, Receiver
+from vrfighter.drivers.recording import RecordingWriter
 
 
 def register(subparsers) -> None:

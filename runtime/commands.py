@@ -1,7 +1,7 @@
 """The command bus: every supervisor input (terminal keys, window keys, HID keypad, command script)
 as one stream of :class:`BusCommand` for the frame loop.
 
-- **Vocabulary** (:data:`COMMANDS`): the keypad's (:class:`drivers.keypad.Command`: the four
+- **Vocabulary** (:data:`COMMANDS`): the keypad's (:class:`vrfighter.drivers.keypad.Command`: the four
   strikes, next/previous/numbered character, follow/fixed, pause, mark) plus ``character NAME``
   (switch by name), ``reset_position`` and ``quit``. Text form: ``left_punch``,
   ``select_character 2``, ``character child``, ``mark free text``.
@@ -10,7 +10,7 @@ as one stream of :class:`BusCommand` for the frame loop.
   ignored. Every problem of a file is reported at once by :class:`ScriptError`, each naming the
   file and line. :class:`ScriptScheduler` releases a script's commands when their time comes.
 - **Keys**: :func:`terminal_key_map` turns the rig file's ``[supervisor.keys]`` (HID key names,
-  as ``drivers.keypad``) into the byte sequences a terminal sends; the console's built-in keys
+  as ``vrfighter.drivers.keypad``) into the byte sequences a terminal sends; the console's built-in keys
   (``q`` / Ctrl-C quit, ``r`` reset position) fill only keys the rig leaves free, except Ctrl-C,
   which always quits.
 - **Bus** (:class:`CommandBus`): thread-safe; ``put`` from any thread (console reader, keypad
@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Mapping, Sequence
 
-from drivers.keypad import Command, KeyMapError, SupervisorCommand, parse_key
+from vrfighter.drivers.keypad import Command, KeyMapError, SupervisorCommand, parse_key
 
 STRIKES = ("left_punch", "right_punch", "left_kick", "right_kick")
 CHARACTER_COMMANDS = ("next_character", "previous_character", "select_character", "character")
@@ -101,9 +101,9 @@ def parse_command(text: str, where: str = "command") -> tuple[str, int | str | N
 
 
 def from_supervisor(cmd: SupervisorCommand, source: str = "keypad", t: float | None = None) -> BusCommand:
-    """A keypad :class:`~drivers.keypad.SupervisorCommand` on the bus (``t``: session time; default
+    """A keypad :class:`~vrfighter.drivers.keypad.SupervisorCommand` on the bus (``t``: session time; default
     the keypad's own clock reading)."""
-    from drivers.keypad import USAGE_NAMES
+    from vrfighter.drivers.keypad import USAGE_NAMES
     key = USAGE_NAMES.get(cmd.usage, f"0x{cmd.usage:02x}")
     return BusCommand(cmd.command.value, cmd.argument, source, cmd.time_s if t is None else t,
                       f"{source} {key}")
@@ -275,8 +275,8 @@ Binding = tuple[str, "int | str | None"]
 
 def key_bindings(keys: Mapping[str, str], where: str = "[supervisor.keys]") -> dict[str, Binding]:
     """The rig file's key table (key name -> command text) as ``{KEY_NAME: (command, argument)}``
-    with names upper-cased and checked against ``drivers.keypad.KEY_NAMES``. Raises
-    :class:`~drivers.keypad.KeyMapError` / :class:`CommandError` naming the entry."""
+    with names upper-cased and checked against ``vrfighter.drivers.keypad.KEY_NAMES``. Raises
+    :class:`~vrfighter.drivers.keypad.KeyMapError` / :class:`CommandError` naming the entry."""
     out: dict[str, Binding] = {}
     for key, text in keys.items():
         entry = f"{where} {key}"
@@ -290,7 +290,7 @@ def terminal_key_map(keys: Mapping[str, str] | None = None, builtin: bool = True
     rig file's defaults). Keys a terminal cannot send (modifiers, ``0x..`` usages, PRINT_SCREEN)
     are left out; a plain key beats a keypad key sending the same character."""
     if keys is None:
-        from rig.rigfile import DEFAULT_SUPERVISOR_KEYS
+        from vrfighter.rig.rigfile import DEFAULT_SUPERVISOR_KEYS
         keys = DEFAULT_SUPERVISOR_KEYS
     bindings = key_bindings(keys)
     out: dict[str, Binding] = {}
@@ -306,14 +306,14 @@ def terminal_key_map(keys: Mapping[str, str] | None = None, builtin: bool = True
 
 
 def terminal_key_map_from_rig(rig) -> dict[str, Binding]:
-    """:func:`terminal_key_map` of a loaded :class:`rig.rigfile.Rig`'s ``[supervisor.keys]``."""
+    """:func:`terminal_key_map` of a loaded :class:`vrfighter.rig.rigfile.Rig`'s ``[supervisor.keys]``."""
     return terminal_key_map(rig.supervisor.keys)
 
 
 def hid_key_map_from_rig(rig):
-    """The rig's ``[supervisor.keys]`` as a ``drivers.keypad`` key map (usage -> binding), for a
+    """The rig's ``[supervisor.keys]`` as a ``vrfighter.drivers.keypad`` key map (usage -> binding), for a
     keypad without its own ``[devices.keypad.keys]``."""
-    from drivers.keypad import parse_key_map
+    from vrfighter.drivers.keypad import parse_key_map
     return parse_key_map(rig.supervisor.keys, "[supervisor.keys]")
 
 
@@ -379,7 +379,7 @@ class CommandBus:
         self._sources.append(poll)
 
     def add_keypad(self, keypad, source: str = "keypad") -> None:
-        """Poll a :class:`drivers.keypad.Keypad` at every drain (its commands get the bus time)."""
+        """Poll a :class:`vrfighter.drivers.keypad.Keypad` at every drain (its commands get the bus time)."""
         self.add_source(lambda: [from_supervisor(c, source, self.clock()) for c in keypad.poll()])
 
     def drain(self, t: float | None = None) -> list[BusCommand]:

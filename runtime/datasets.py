@@ -9,12 +9,12 @@ files into a data directory with the same layout as ``/work/shared/mocap``:
 - a file already there and complete (sha256 as in the manifest, or accepted by an earlier run) is
   skipped;
 - verification = checksum (see ``checksum`` in the manifest: "strict" or "advisory") plus
-  parsing the file with our own readers (ASF with ``motion.asf_amc.read_asf``, AMC with
-  ``read_amc`` against its ASF, BVH with ``motion.bvh.read_bvh``, JSON with :mod:`json`);
+  parsing the file with our own readers (ASF with ``vrfighter.motion.asf_amc.read_asf``, AMC with
+  ``read_amc`` against its ASF, BVH with ``vrfighter.motion.bvh.read_bvh``, JSON with :mod:`json`);
 - a file that cannot be fetched or fails verification is reported (URL, file, reason) and the
   other files go on;
 - ``derived`` entries (the CMU BVH files) are made after the download by converting the AMC
-  with ``motion.asf_amc`` and ``motion.bvh.write_bvh``, and verified by reading them back.
+  with ``vrfighter.motion.asf_amc`` and ``vrfighter.motion.bvh.write_bvh``, and verified by reading them back.
 
 What a run accepted is remembered in ``<dest>/.vrfighter-fetch.json`` (accepted sha256 per
 file, source checksums per derived file) so that an accepted advisory file or a derived file is
@@ -286,10 +286,10 @@ class Readers:
 
 
 def default_readers() -> Readers:
-    """Our readers from ``motion.bvh`` and ``motion.asf_amc``, whichever exist."""
+    """Our readers from ``vrfighter.motion.bvh`` and ``vrfighter.motion.asf_amc``, whichever exist."""
     readers = Readers()
-    for module_name, names in (("motion.bvh", ("read_bvh", "write_bvh")),
-                               ("motion.asf_amc", ("read_asf", "read_amc"))):
+    for module_name, names in (("vrfighter.motion.bvh", ("read_bvh", "write_bvh")),
+                               ("vrfighter.motion.asf_amc", ("read_asf", "read_amc"))):
         try:
             module = __import__(module_name, fromlist=list(names))
         except ImportError as exc:
@@ -306,7 +306,7 @@ def default_readers() -> Readers:
 
 def _format_errors() -> tuple[type[BaseException], ...]:
     try:
-        from motion.errors import MotionFormatError
+        from vrfighter.motion.errors import MotionFormatError
     except ImportError:  # pragma: no cover - motion is part of this package
         return (ValueError,)
     return (MotionFormatError,)
@@ -756,7 +756,7 @@ def to_cmu_mb2_layout(motion: Any) -> Any:
     ``Zrotation Yrotation Xrotation``. Rotations and translations are unchanged (the writer
     turns the matrices into angles of whatever order the channels say).
     """
-    from motion.model import POSITION_CHANNELS, Motion, Skeleton
+    from vrfighter.motion.model import POSITION_CHANNELS, Motion, Skeleton
 
     sk = motion.skeleton
     zyx = ("Zrotation", "Yrotation", "Xrotation")

@@ -1,9 +1,9 @@
 """The fighter's behaviour: a pure state machine fed with times, head states and commands.
 
 Per frame, :meth:`Fighter.update` takes the time ``t`` (seconds), the head (anything with
-``status`` -- ``tracked`` / ``coasting`` / ``lost``, :class:`rig.head.HeadStatus` or text -- and
+``status`` -- ``tracked`` / ``coasting`` / ``lost``, :class:`vrfighter.rig.head.HeadStatus` or text -- and
 ``target``, room frame, metres; ``None`` counts as lost), the supervisor's commands
-(:class:`runtime.commands.BusCommand`) and whether the current strike's clip has played out; it
+(:class:`vrfighter.runtime.commands.BusCommand`) and whether the current strike's clip has played out; it
 returns a :class:`FighterOutput`: the state, the fighter's root pose (floor position and yaw),
 the strike requests started this frame and the events for the session log. No clock, no
 threads, no I/O: the same inputs give the same outputs.
@@ -18,8 +18,8 @@ States (:class:`FighterState`)::
     any but strike/recover ──(toggle_pause)──► paused ──(toggle_pause)──► guard
 
 - **Reach.** A character's strike reach for a kind is the bone path length from the pelvis to
-  the kind's hit point (:data:`motion.strikes.HIT_POINT`: wrist for punches, ankle for kicks;
-  :attr:`motion.morphology.Morphology.chain_lengths` of the character's skeleton). The head at
+  the kind's hit point (:data:`vrfighter.motion.strikes.HIT_POINT`: wrist for punches, ankle for kicks;
+  :attr:`vrfighter.motion.morphology.Morphology.chain_lengths` of the character's skeleton). The head at
   height ``h`` is within reach of kind ``k`` at horizontal distances ``d`` with
   ``sqrt(d^2 + (h - pelvis_height)^2) <= reach_fraction * chain_k``, and not closer than
   ``near_fraction`` of that farthest distance (nor ``min_distance_m``). The fighter steps to keep
@@ -56,13 +56,13 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping, Sequence
 
-from motion.strikes import HIT_POINT, KINDS
+from vrfighter.motion.strikes import HIT_POINT, KINDS
 
 from .commands import STRIKES, BusCommand
 
 KIND_LIMB: Mapping[str, str] = {"left_punch": "left_hand", "right_punch": "right_hand",
                                 "left_kick": "left_foot", "right_kick": "right_foot"}
-"""Strike kind -> the limb name of a retrieval request (``motion.retrieval.LIMBS`` inverted)."""
+"""Strike kind -> the limb name of a retrieval request (``vrfighter.motion.retrieval.LIMBS`` inverted)."""
 PUNCHES = ("left_punch", "right_punch")
 
 Vec3 = tuple[float, float, float]
@@ -94,11 +94,11 @@ class Reach:
 
 
 def reach_of(character) -> Reach:
-    """The :class:`Reach` of a :class:`motion.characters.Character` (builds and measures its
+    """The :class:`Reach` of a :class:`vrfighter.motion.characters.Character` (builds and measures its
     skeleton: a few milliseconds, do it once per character)."""
-    from motion.bodymap import find_body_map
-    from motion.characters import build_skeleton
-    from motion.morphology import measure
+    from vrfighter.motion.bodymap import find_body_map
+    from vrfighter.motion.characters import build_skeleton
+    from vrfighter.motion.morphology import measure
     skeleton = build_skeleton(character)
     morphology = measure(skeleton, find_body_map(skeleton))
     chains = {kind: float(morphology.chain_lengths[HIT_POINT[kind]]) for kind in KINDS}
@@ -288,7 +288,7 @@ class Fighter:
     """The behaviour state machine (module docstring).
 
     ``reaches``: the characters in library order (:class:`Reach`, or
-    :class:`motion.characters.Character`, measured here); ``character``: the starting one's name
+    :class:`vrfighter.motion.characters.Character`, measured here); ``character``: the starting one's name
     (default the first); ``start_position``: the root's room position (y is put on the floor);
     ``start_yaw``: radians (0 faces +Z, the user in the room frame).
     """
@@ -330,8 +330,8 @@ class Fighter:
                      rig=None, **kwargs) -> "Fighter":
         """A fighter over a character library file (default the shipped one), with the rig file's
         start position, distance band and starting character when ``rig`` is given."""
-        from calibration.library import CHARACTERS_FILE
-        from motion.characters import load_characters
+        from vrfighter.calibration.library import CHARACTERS_FILE
+        from vrfighter.motion.characters import load_characters
         characters = load_characters(path or CHARACTERS_FILE)
         if rig is not None:
             kwargs.setdefault("params", FighterParams.from_rig(rig))

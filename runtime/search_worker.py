@@ -1,13 +1,13 @@
 """The retrieval worker: strike searches in their own thread, the newest request wins.
 
 The frame loop :meth:`SearchWorker.submit`\\ s a job (the behaviour's strike request and the
-:class:`runtime.animator.Snapshot` it starts from) and, each frame, :meth:`SearchWorker.poll`\\ s
+:class:`vrfighter.runtime.animator.Snapshot` it starts from) and, each frame, :meth:`SearchWorker.poll`\\ s
 for finished ones; it never waits. One slot: a job submitted while another waits replaces it
 (the replaced one comes back as ``superseded``), so a burst of commands searches only for the
-last. The search itself is :meth:`motion.retrieval.Retriever.search`, followed by an optional
-``prepare(selection, job)`` (e.g. :meth:`motion.adaptation.Adapter.prepare`: the clip's rows and
+last. The search itself is :meth:`vrfighter.motion.retrieval.Retriever.search`, followed by an optional
+``prepare(selection, job)`` (e.g. :meth:`vrfighter.motion.adaptation.Adapter.prepare`: the clip's rows and
 foot contacts, a few milliseconds the frame loop need not spend); a bad request
-(:class:`motion.retrieval.RequestError`) or any other failure comes back as the result's
+(:class:`vrfighter.motion.retrieval.RequestError`) or any other failure comes back as the result's
 ``error`` text, never as an exception in the frame loop, and the thread goes on.
 """
 
@@ -21,8 +21,8 @@ from typing import Any, Callable
 
 @dataclass(frozen=True)
 class SearchJob:
-    """``request``: a :class:`runtime.fighter.StrikeRequest`; ``snapshot``: the pose it starts
-    from; ``character``: a :class:`motion.characters.Character`; ``target``: in the snapshot's root
+    """``request``: a :class:`vrfighter.runtime.fighter.StrikeRequest`; ``snapshot``: the pose it starts
+    from; ``character``: a :class:`vrfighter.motion.characters.Character`; ``target``: in the snapshot's root
     frame (m); ``submitted``: monotonic seconds."""
 
     request: Any
@@ -34,7 +34,7 @@ class SearchJob:
 
 @dataclass(frozen=True)
 class SearchResult:
-    """A finished job: ``selection`` (a :class:`motion.retrieval.Selection`) or ``error``;
+    """A finished job: ``selection`` (a :class:`vrfighter.motion.retrieval.Selection`) or ``error``;
     ``superseded``: replaced before it ran (neither); ``queue_ms``: waiting time; ``search_ms``:
     the search's own wall time; ``finished``: monotonic seconds."""
 
@@ -50,12 +50,12 @@ class SearchResult:
 
 class SearchWorker:
     """``search(pose, character, request) -> Selection`` run in a thread (module docstring).
-    ``request_of(limb, target)`` builds the request (default :meth:`motion.retrieval.Request.make`)."""
+    ``request_of(limb, target)`` builds the request (default :meth:`vrfighter.motion.retrieval.Request.make`)."""
 
     def __init__(self, search: Callable, request_of: Callable | None = None,
                  clock: Callable[[], float] = time.monotonic, prepare: Callable | None = None):
         if request_of is None:
-            from motion.retrieval import Request
+            from vrfighter.motion.retrieval import Request
             request_of = Request.make
         self._search, self._request_of, self.clock, self._prepare = search, request_of, clock, prepare
         self._cond = threading.Condition()

@@ -9,20 +9,20 @@ Threads::
                               ◄── finished selections (polled, never waited for) ◄─┘
                               → adaptation (one step) → render → session log row
 
-- **tracker**: a :class:`drivers.receiver.Receiver` on the rig's port (``--sim``: a free
-  loopback port, with :class:`sim.tracker.SimTracker` sending real DTrack datagrams to it from
+- **tracker**: a :class:`vrfighter.drivers.receiver.Receiver` on the rig's port (``--sim``: a free
+  loopback port, with :class:`vrfighter.sim.tracker.SimTracker` sending real DTrack datagrams to it from
   its own thread, exactly as the wall's controller would); each frame takes the newest datagram.
-- **head**: :class:`rig.head.HeadTracker` (markers -> filtered head target, eyes).
-- **behaviour**: :class:`runtime.fighter.Fighter` (guard, step, turn, strike, recover, hold).
-- **retrieval**: :class:`runtime.search_worker.SearchWorker` runs
-  :meth:`motion.retrieval.Retriever.search` for each strike request; the strike starts in the
+- **head**: :class:`vrfighter.rig.head.HeadTracker` (markers -> filtered head target, eyes).
+- **behaviour**: :class:`vrfighter.runtime.fighter.Fighter` (guard, step, turn, strike, recover, hold).
+- **retrieval**: :class:`vrfighter.runtime.search_worker.SearchWorker` runs
+  :meth:`vrfighter.motion.retrieval.Retriever.search` for each strike request; the strike starts in the
   first frame after its selection is back (one frame after the command, the search taking a
   couple of milliseconds).
-- **adaptation**: :class:`runtime.animator.Animator` (one :class:`motion.adaptation.Adapter`
+- **adaptation**: :class:`vrfighter.runtime.animator.Animator` (one :class:`vrfighter.motion.adaptation.Adapter`
   placed in the room).
-- **render**: :class:`runtime.render.live.LiveRenderer` into the window, or offscreen headless
+- **render**: :class:`vrfighter.runtime.render.live.LiveRenderer` into the window, or offscreen headless
   (``render=False``: not at all).
-- **log**: :class:`runtime.sessionlog.SessionLog` (every event of the module docstring there,
+- **log**: :class:`vrfighter.runtime.sessionlog.SessionLog` (every event of the module docstring there,
   one frame row per frame with its stage timings).
 
 Pacing. In a window the swap (vsync) paces the loop. Headless, a clock does, at the display
@@ -70,7 +70,7 @@ class SessionOptions:
 
     ``rig``: a rig file or shipped rig name; ``sim``: simulated tracker on loopback; ``motion``:
     the simulated user's head motion (``sway``, ``dodge``, ``walk``, a head-pose CSV, or a
-    :class:`sim.head_motion.HeadMotion`), centred on the rig's head rest position; ``hide``:
+    :class:`vrfighter.sim.head_motion.HeadMotion`), centred on the rig's head rest position; ``hide``:
     simulator occlusion windows ``START:END[:IDS]`` (``"5:6"``: the glasses unseen for a
     second); ``headless``: no window, clock-paced; ``render``: draw (headless: offscreen);
     ``duration_s``: stop after that long (None: until quit); ``commands``: a command script file
@@ -156,7 +156,7 @@ def database_hash(db) -> str:
 
 def sim_motion(name_or_motion, rest: Sequence[float], seed: int = 0):
     """The simulated user's head motion centred on the rig's head rest position."""
-    from sim.head_motion import RandomWalk, ScriptedDodge, StandingSway, Volume, motion_from_name
+    from vrfighter.sim.head_motion import RandomWalk, ScriptedDodge, StandingSway, Volume, motion_from_name
     if not isinstance(name_or_motion, str):
         return name_or_motion
     centre = tuple(float(v) for v in rest)
@@ -195,12 +195,12 @@ class Session:
 
     # ------------------------------------------------------------------------------ set-up
     def _load(self):
-        from calibration.library import CHARACTERS_FILE
-        from motion.characters import CharacterError, load_characters
-        from motion.dbcache import open_database
-        from motion.adaptation import guard_loop
-        from motion.retrieval import Retriever
-        from rig.rigfile import RigFileError, load_rig, resolve_rig_path
+        from vrfighter.calibration.library import CHARACTERS_FILE
+        from vrfighter.motion.characters import CharacterError, load_characters
+        from vrfighter.motion.dbcache import open_database
+        from vrfighter.motion.adaptation import guard_loop
+        from vrfighter.motion.retrieval import Retriever
+        from vrfighter.rig.rigfile import RigFileError, load_rig, resolve_rig_path
 
         from .cmd_db import default_cache_path
         from .datadir import DataDirError, resolve_data_dir
@@ -264,7 +264,7 @@ class Session:
         return SessionLog(path, header, clock=self.clock, start=self.t0)
 
     def _start_tracker(self):
-        from drivers.receiver import Receiver
+        from vrfighter.drivers.receiver import Receiver
         o, tc = self.options, self.rig.tracker
         port = o.port if o.port is not None else (0 if o.sim else tc.port)
         allowed = ["127.0.0.1"] if o.sim else (list(tc.allowed_hosts) or None)
@@ -286,7 +286,7 @@ class Session:
     def _start_controller(self, host: str, port: int) -> None:
         """Ask the DTrack controller to start the measurement (as ART's SDK does); a controller that
         does not answer is a note, not the end: it may already be measuring."""
-        from drivers.dtrack_command import DTrackCommand
+        from vrfighter.drivers.dtrack_command import DTrackCommand
         client = DTrackCommand(host, port, timeout=2.0)
         try:
             client.tracking_start()
@@ -309,10 +309,10 @@ class Session:
             client.close()
 
     def _start_sim(self, port: int) -> None:
-        from sim.constellation import GlassesBody, MarkerModel, parse_occlusion
-        from sim.room import TrackerToRoom
-        from sim.sender import UdpSender, run_paced
-        from sim.tracker import SimConfig, SimTracker, seconds_of_day, stream_items
+        from vrfighter.sim.constellation import GlassesBody, MarkerModel, parse_occlusion
+        from vrfighter.sim.room import TrackerToRoom
+        from vrfighter.sim.sender import UdpSender, run_paced
+        from vrfighter.sim.tracker import SimConfig, SimTracker, seconds_of_day, stream_items
 
         o, rig = self.options, self.rig
         glasses = GlassesBody(np.asarray(rig.glasses.markers_mm), rig.tracker.glasses_body_id)
@@ -345,7 +345,7 @@ class Session:
     # ------------------------------------------------------------------------------ run
     def run(self) -> SessionResult:
         """Set up, run the frame loop until the end, shut down; returns the result."""
-        from rig.head import HeadTracker
+        from vrfighter.rig.head import HeadTracker
 
         from .animator import Animator
         from .search_worker import SearchWorker
@@ -783,10 +783,10 @@ class Session:
 
 
 def trigger_map() -> dict:
-    """Session event -> :class:`drivers.trigger.TriggerEvent`: the fighter's ``strike_start`` is
+    """Session event -> :class:`vrfighter.drivers.trigger.TriggerEvent`: the fighter's ``strike_start`` is
     the commanded strike, an applied ``selection`` the motion's start (its first frame is the
     next one), ``hit``, ``miss``, ``character``, and the supervisor's ``mark``."""
-    from drivers.trigger import TriggerEvent as E
+    from vrfighter.drivers.trigger import TriggerEvent as E
     return {"strike_start": E.STRIKE_COMMANDED, "selection": E.STRIKE_START, "hit": E.HIT, "miss": E.MISS,
             "character": E.CHARACTER_SWITCH, "mark": E.MARK}
 

@@ -8,8 +8,8 @@ end-to-end test has one. Pure cores, thin shells:
 - :mod:`.constellation`: the five-marker glasses layout (configurable), the tracker's view of it
   (noise, occlusion, dropouts, strays, shuffled ids) and the controller's rigid-body fit.
 - :mod:`.room`: the tracker-to-room transform (Powerwall Y up, Normal Z up).
-- :mod:`.tracker`: frame ``k`` -> truth + observation + DTrack :class:`~drivers.dtrack.Frame`
-  (a pure function of ``k`` and the seed), encoded with ``drivers.dtrack.encode``; stream and
+- :mod:`.tracker`: frame ``k`` -> truth + observation + DTrack :class:`~vrfighter.drivers.dtrack.Frame`
+  (a pure function of ``k`` and the seed), encoded with ``vrfighter.drivers.dtrack.encode``; stream and
   replay schedules.
 - :mod:`.sender`: the UDP socket (unicast or multicast) and the drift-free pacing loop.
 - :mod:`.command_server`: the DTrack2 remote-command state machine and its TCP server.

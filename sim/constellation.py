@@ -1,7 +1,7 @@
 """The glasses' marker constellation and what an optical tracker makes of it.
 
 :class:`GlassesBody` is the rigid layout: marker offsets in the glasses body frame (millimetres;
-X to the wearer's right, Y up, Z out of the back of the head, see :mod:`sim.head_motion`).
+X to the wearer's right, Y up, Z out of the back of the head, see :mod:`vrfighter.sim.head_motion`).
 :class:`MarkerModel` says how the tracker sees it: Gaussian noise per coordinate, markers occluded
 for the whole run or dropping out at random, stray reflections, shuffled (non-persistent) ids.
 :func:`observe` applies the model to true marker positions with a given random generator, and

@@ -1,13 +1,13 @@
 """The simulated ART controller: head motion -> glasses markers -> DTrack frames -> datagrams.
 
 Pure core: :class:`SimTracker` turns a frame index ``k`` into a :class:`SimFrame` (the truth, the
-markers the cameras saw, the fitted body and the DTrack :class:`~drivers.dtrack.frame.Frame`), a
+markers the cameras saw, the fitted body and the DTrack :class:`~vrfighter.drivers.dtrack.frame.Frame`), a
 pure function of ``k`` and the seed: each frame draws its noise from its own generator seeded with
 ``(seed, k)``, so frames can be made in any order and a test can recompute exactly what was sent.
 
 Shell: :func:`stream_items` and :func:`replay_items` yield ``(offset_s, make_payload)`` for
-:func:`sim.sender.run_paced`; :func:`run_stream` wires a tracker, a UDP sender and the command
-server's :class:`~sim.command_server.ControllerState` together.
+:func:`vrfighter.sim.sender.run_paced`; :func:`run_stream` wires a tracker, a UDP sender and the command
+server's :class:`~vrfighter.sim.command_server.ControllerState` together.
 
 What is sent per frame, as a controller does with ``6d`` and ``3d`` output on:
 ``fr <k>``, ``ts <seconds of day>``, ``6dcal <calibrated bodies>``, ``6d`` with the glasses if at
@@ -26,7 +26,7 @@ from typing import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
-from drivers.dtrack import Body, Frame, Marker, encode, rot_from_matrix
+from vrfighter.drivers.dtrack import Body, Frame, Marker, encode, rot_from_matrix
 
 from .command_server import ControllerState
 from .constellation import (GlassesBody, MarkerModel, Observation, Occlusion, hidden_at, observe,

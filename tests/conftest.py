@@ -31,7 +31,7 @@ def mocap_dir() -> Path:
 @pytest.fixture(scope="module")
 def ctx():
     """A headless (EGL) moderngl context for the render tests, one per module (skips without GL)."""
-    from runtime.render.context import RenderContextError, create_headless_context
+    from vrfighter.runtime.render.context import RenderContextError, create_headless_context
 
     try:
         context = create_headless_context()

@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from calibration.library import CHARACTERS_FILE
-from motion.adaptation import Adapter, Body, guard_loop
-from motion.characters import load_characters
-from motion.dbcache import open_database
-from motion.retrieval import Request, Retriever, guard_pose
-from motion.strikes import KINDS
+from vrfighter.calibration.library import CHARACTERS_FILE
+from vrfighter.motion.adaptation import Adapter, Body, guard_loop
+from vrfighter.motion.characters import load_characters
+from vrfighter.motion.dbcache import open_database
+from vrfighter.motion.retrieval import Request, Retriever, guard_pose
+from vrfighter.motion.strikes import KINDS
 
 DT = 1 / 120
 LIMB = {"left_punch": "left_hand", "right_punch": "right_hand", "left_kick": "left_foot",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from motion.alignment import apply_alignment, kovar_align, rotation_y
+from vrfighter.motion.alignment import apply_alignment, kovar_align, rotation_y
 
 
 def brute_force(target, cloud, w, n=200001):

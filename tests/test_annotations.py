@@ -8,12 +8,12 @@ from pathlib import Path
 
 import pytest
 
-from motion.annotations import (MATCH_SECONDS, AnnotationError, annotated_strikes, find_sidecar,
+from vrfighter.motion.annotations import (MATCH_SECONDS, AnnotationError, annotated_strikes, find_sidecar,
                                 format_sidecar, load_sidecar, merge_strikes, read_sidecar,
                                 sidecar_path, write_sidecar)
-from motion.io import load_motion
-from motion.segmentation import detect_strikes
-from motion.strikes import Strike
+from vrfighter.motion.io import load_motion
+from vrfighter.motion.segmentation import detect_strikes
+from vrfighter.motion.strikes import Strike
 
 TAKE = "cmu-mocap/bvh/135_04.bvh"
 FPS = 120.0
@@ -253,7 +253,7 @@ def test_annotated_strikes_applies_an_amend_sidecar(take_135_04, tmp_path):
 # ----------------------------------------------------------------------------- the command
 
 def run_cli(*argv, capsys):
-    from runtime import cmd_strikes
+    from vrfighter.runtime import cmd_strikes
 
     parser = argparse.ArgumentParser(prog="vrfighter")
     parser.add_argument("--data")
@@ -312,7 +312,7 @@ def test_command_errors(mocap_dir, tmp_path, capsys):
 
 def test_strikes_through_cli_main(mocap_dir, monkeypatch, capsys):
     # until runtime.cli lists cmd_strikes, add it here so main() itself is exercised
-    from runtime import cli, cmd_strikes
+    from vrfighter.runtime import cli, cmd_strikes
     if cmd_strikes not in cli.COMMANDS:
         monkeypatch.setattr(cli, "COMMANDS", cli.COMMANDS + (cmd_strikes,))
     assert cli.main(["--data", str(mocap_dir), "strikes", str(mocap_dir / TAKE), "--json"]) == 0
@@ -323,10 +323,10 @@ def test_strikes_through_cli_main(mocap_dir, monkeypatch, capsys):
 def test_strikes_is_wired_into_the_command_line(mocap_dir):
     import subprocess
     import sys
-    from runtime import cli, cmd_strikes
+    from vrfighter.runtime import cli, cmd_strikes
     if cmd_strikes not in cli.COMMANDS:
         pytest.skip("runtime.cli does not register cmd_strikes yet")
-    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "--data", str(mocap_dir), "strikes",
+    proc = subprocess.run([sys.executable, "-m", "vrfighter", "--data", str(mocap_dir), "strikes",
                            str(mocap_dir / BANDAI_PUNCH), "--json"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert [s["kind"] for s in json.loads(proc.stdout)["strikes"]] == ["left_punch"] * 5

@@ -13,11 +13,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from motion import asf_amc
-from motion.asf_amc import (AsfSkeleton, fps_from_name, load_asf_amc, parse_amc, parse_asf, read_amc,
+from vrfighter.motion import asf_amc
+from vrfighter.motion.asf_amc import (AsfSkeleton, fps_from_name, load_asf_amc, parse_amc, parse_asf, read_amc,
                             read_asf)
-from motion.errors import MotionFormatError
-from motion.fk import forward_kinematics
+from vrfighter.motion.errors import MotionFormatError
+from vrfighter.motion.fk import forward_kinematics
 
 CMU_TO_M = 0.0254 / 0.45
 
@@ -126,7 +126,7 @@ def test_skeleton_layout_of_cmu_135(data_dir):
 
 @pytest.mark.parametrize("take", CMU_TAKES)
 def test_fk_matches_bvh_conversion(data_dir, take):
-    bvh = pytest.importorskip("motion.bvh", reason="motion.bvh (read_bvh) is not there yet")
+    bvh = pytest.importorskip("vrfighter.motion.bvh", reason="motion.bvh (read_bvh) is not there yet")
     bvh_path = data_dir / "cmu-mocap/bvh" / f"{take}.bvh"
     asf_motion = load_asf_amc(data_dir / f"cmu-mocap/asf_amc/{take}.amc",
                               data_dir / f"cmu-mocap/asf_amc/{take.split('_')[0]}.asf")

@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from motion.bodymap import (CANONICAL_POINTS, EXTRA_POINTS, BodyMap, BodyMapOverrideError,
+from vrfighter.motion.bodymap import (CANONICAL_POINTS, EXTRA_POINTS, BodyMap, BodyMapOverrideError,
                             find_body_map, joint_path, load_body_map_override, path_length,
                             split_name)
-from motion.errors import BodyMapError
-from motion.model import Skeleton
+from vrfighter.motion.errors import BodyMapError
+from vrfighter.motion.model import Skeleton
 
 # ---------------------------------------------------------------------------------------------
 # Synthetic skeletons: an upright humanoid (metres, Y up, facing +Z) whose joints are named per
@@ -469,14 +469,14 @@ BANDAI_FILES = ["dataset-1_kick_normal_001", "dataset-1_punch_normal_001",
 
 
 def bvh_skeleton(path: Path) -> Skeleton:
-    from motion.bvh import read_bvh
+    from vrfighter.motion.bvh import read_bvh
     if not path.is_file():
         pytest.skip(f"{path} not present")
     return read_bvh(path).skeleton
 
 
 def asf_skeleton(path: Path) -> Skeleton:
-    asf_amc = pytest.importorskip("motion.asf_amc")
+    asf_amc = pytest.importorskip("vrfighter.motion.asf_amc")
     if not path.is_file():
         pytest.skip(f"{path} not present")
     return asf_amc.read_asf(path)
@@ -519,9 +519,9 @@ def test_cmu_asf_and_bvh_points_coincide(mocap_dir, subject, take):
 
 def test_cmu_asf_and_bvh_points_coincide_in_motion(mocap_dir):
     """Same body points on the same frames of 135_04 read as ASF/AMC and as BVH (metres)."""
-    asf_amc = pytest.importorskip("motion.asf_amc")
-    from motion.bvh import read_bvh
-    from motion.fk import forward_kinematics
+    asf_amc = pytest.importorskip("vrfighter.motion.asf_amc")
+    from vrfighter.motion.bvh import read_bvh
+    from vrfighter.motion.fk import forward_kinematics
     amc = mocap_dir / "cmu-mocap" / "asf_amc" / "135_04.amc"
     ma = asf_amc.load_asf_amc(amc, mocap_dir / "cmu-mocap" / "asf_amc" / "135.asf")
     mb = read_bvh(mocap_dir / "cmu-mocap" / "bvh" / "135_04.bvh")

@@ -10,9 +10,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from motion.bvh import detect_scale, format_bvh, parse_bvh, read_bvh, write_bvh
-from motion.errors import MotionFormatError
-from motion.fk import forward_kinematics
+from vrfighter.motion.bvh import detect_scale, format_bvh, parse_bvh, read_bvh, write_bvh
+from vrfighter.motion.errors import MotionFormatError
+from vrfighter.motion.fk import forward_kinematics
 
 # A small arm: root with 6 channels, a shoulder, an elbow, an End Site.
 BASE = """HIERARCHY

@@ -14,21 +14,21 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from calibration.errors import CalibrationError
-from calibration.glasses import calibrate_glasses
-from calibration.measure import marker_cloud, marker_frames, body_poses, parse_pointer, pointer_track, still_periods
-from calibration.room import detect_mode, match_points, register_room
-from calibration.screens import fit_rectangle
-from drivers.dtrack import Frame, Marker, Tool, encode
-from drivers.recording import RecordingWriter
-from rig.geometry import RigidTransform, rotation_angle_deg
-from rig.head import HeadSolver
-from rig.rigfile import MODE_ROTATION, load_rig, save_rig
-from runtime import cmd_calibrate
-from sim.constellation import DEFAULT_GLASSES_MM, MarkerModel
-from sim.head_motion import HeadPose, StandingSway, head_rotation
-from sim.room import TrackerToRoom
-from sim.tracker import SimConfig, SimTracker
+from vrfighter.calibration.errors import CalibrationError
+from vrfighter.calibration.glasses import calibrate_glasses
+from vrfighter.calibration.measure import marker_cloud, marker_frames, body_poses, parse_pointer, pointer_track, still_periods
+from vrfighter.calibration.room import detect_mode, match_points, register_room
+from vrfighter.calibration.screens import fit_rectangle
+from vrfighter.drivers.dtrack import Frame, Marker, Tool, encode
+from vrfighter.drivers.recording import RecordingWriter
+from vrfighter.rig.geometry import RigidTransform, rotation_angle_deg
+from vrfighter.rig.head import HeadSolver
+from vrfighter.rig.rigfile import MODE_ROTATION, load_rig, save_rig
+from vrfighter.runtime import cmd_calibrate
+from vrfighter.sim.constellation import DEFAULT_GLASSES_MM, MarkerModel
+from vrfighter.sim.head_motion import HeadPose, StandingSway, head_rotation
+from vrfighter.sim.room import TrackerToRoom
+from vrfighter.sim.tracker import SimConfig, SimTracker
 
 #: Known room points: wall corners, a point on the wall and floor marks (asymmetric on purpose).
 ROOM_POINTS = np.array([[-1.5, 0.0, 0.0], [1.5, 0.0, 0.0], [-1.5, 2.25, 0.0], [1.5, 2.25, 0.0],
@@ -36,7 +36,7 @@ ROOM_POINTS = np.array([[-1.5, 0.0, 0.0], [1.5, 0.0, 0.0], [-1.5, 2.25, 0.0], [1
 
 
 def run_cli(*argv) -> int:
-    from runtime import cli
+    from vrfighter.runtime import cli
     parser = cli.build_parser()
     if "calibrate" in parser._subparsers._group_actions[0].choices:
         return cli.main(list(argv))
@@ -497,5 +497,5 @@ def test_rig_check_command(tmp_path, capsys):
     assert "cave" in capsys.readouterr().out
     assert run_cli("rig", "show", "laptop") == 0
     text = capsys.readouterr().out
-    from rig.rigfile import parse_rig
+    from vrfighter.rig.rigfile import parse_rig
     assert parse_rig(text) == load_rig("laptop")

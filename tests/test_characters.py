@@ -12,16 +12,16 @@ import math
 import numpy as np
 import pytest
 
-from calibration.library import CHARACTERS_FILE
-from motion.bodymap import CANONICAL_POINTS, EXTRA_POINTS, find_body_map
-from motion.bvh import format_bvh, parse_bvh
-from motion.characters import (CANONICAL_JOINTS, DEFAULT_RATIOS, SEGMENTS, VERTICAL_SEGMENTS,
+from vrfighter.calibration.library import CHARACTERS_FILE
+from vrfighter.motion.bodymap import CANONICAL_POINTS, EXTRA_POINTS, find_body_map
+from vrfighter.motion.bvh import format_bvh, parse_bvh
+from vrfighter.motion.characters import (CANONICAL_JOINTS, DEFAULT_RATIOS, SEGMENTS, VERTICAL_SEGMENTS,
                                Character, CharacterError, Morph, build_skeleton,
                                character_from_skeleton, character_from_spec, find_character,
                                load_characters, morph, parse_characters, smoothstep)
-from motion.model import Motion
-from motion.morphology import measure
-from runtime import cmd_characters
+from vrfighter.motion.model import Motion
+from vrfighter.motion.morphology import measure
+from vrfighter.runtime import cmd_characters
 
 LIBRARY = load_characters(CHARACTERS_FILE)
 REQUIRED = {"child": 1.20, "woman": 1.56, "man": 1.75, "tall": 2.00}
@@ -399,8 +399,8 @@ def test_character_from_a_built_skeleton_round_trips():
 
 
 def _actor_skeletons(mocap_dir):
-    from motion.asf_amc import read_asf
-    from motion.io import load_motion
+    from vrfighter.motion.asf_amc import read_asf
+    from vrfighter.motion.io import load_motion
     files = [mocap_dir / "cmu-mocap/bvh/13_17.bvh", mocap_dir / "cmu-mocap/bvh/135_02.bvh",
              mocap_dir / "assimp-boxing-toes/Boxing_Toes.bvh",
              mocap_dir / "bandai-namco-research-motiondataset/dataset-1_kick_normal_001.bvh"]
@@ -429,7 +429,7 @@ def test_every_actor_of_the_database_as_a_character(mocap_dir):
 
 
 def test_actor_vertebra_count(mocap_dir):
-    from motion.io import load_motion
+    from vrfighter.motion.io import load_motion
     cmu = load_motion(mocap_dir / "cmu-mocap/bvh/13_17.bvh").skeleton  # LowerBack, Spine
     assert character_from_skeleton(cmu).spine_joints == 2
     boxing = load_motion(mocap_dir / "assimp-boxing-toes/Boxing_Toes.bvh").skeleton  # Ab
@@ -575,7 +575,7 @@ def test_characters_with_an_actor(mocap_dir, capsys):
 
 def test_characters_through_cli_main(monkeypatch, capsys):
     # until runtime.cli lists cmd_characters, add it here so main() itself is exercised
-    from runtime import cli
+    from vrfighter.runtime import cli
     if cmd_characters not in cli.COMMANDS:
         monkeypatch.setattr(cli, "COMMANDS", cli.COMMANDS + (cmd_characters,))
     assert cli.main(["characters", "--json"]) == 0
@@ -587,10 +587,10 @@ def test_characters_through_cli_main(monkeypatch, capsys):
 def test_characters_is_wired_into_the_command_line():
     import subprocess
     import sys
-    from runtime import cli
+    from vrfighter.runtime import cli
     if cmd_characters not in cli.COMMANDS:
         pytest.skip("runtime.cli does not register cmd_characters yet")
-    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "characters", "--json"],
+    proc = subprocess.run([sys.executable, "-m", "vrfighter", "characters", "--json"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     listing = {c["name"]: c for c in json.loads(proc.stdout)}

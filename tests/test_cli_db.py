@@ -10,10 +10,10 @@ import sys
 
 import pytest
 
-from motion.strikes import KINDS
+from vrfighter.motion.strikes import KINDS
 
 # the real entry point, with `db` registered if runtime/cli.py does not list it (yet)
-ENTRY = ("import sys\nfrom runtime import cli, cmd_db\n"
+ENTRY = ("import sys\nfrom vrfighter.runtime import cli, cmd_db\n"
          "if cmd_db not in cli.COMMANDS:\n    cli.COMMANDS = tuple(cli.COMMANDS) + (cmd_db,)\n"
          "sys.exit(cli.main(sys.argv[1:]))\n")
 INFO_KEYS = {"clips", "actors", "kinds", "poses", "clusters", "build_seconds"}

@@ -12,9 +12,9 @@ import pytest
 import serial.tools.list_ports
 import usb.backend.libusb1
 
-from drivers import emitter as em
+from vrfighter.drivers import emitter as em
 from fake_nvstusb import FakeBackend, FakeEmitter
-from runtime import cmd_devices
+from vrfighter.runtime import cmd_devices
 
 HID_DEVICES = [
     {"path": b"1-2:1.0", "vendor_id": 0x05AC, "product_id": 0x0250, "serial_number": "",
@@ -31,7 +31,7 @@ PORTS = [SimpleNamespace(device="/dev/ttyUSB0", description="FT232R USB UART",
 def cli(argv):
     """Run ``vrfighter devices ...`` through the real command line if wired, else our parser."""
     try:
-        from runtime import cli as main_cli
+        from vrfighter.runtime import cli as main_cli
         if cmd_devices in main_cli.COMMANDS:
             return main_cli.main(["devices", *argv])
     except ImportError:
@@ -233,7 +233,7 @@ def test_a_loaded_rig_object_is_accepted(firmware):
 
 
 def test_shipped_rigs_run_without_devices():
-    rigfile = pytest.importorskip("rig.rigfile")
+    rigfile = pytest.importorskip("vrfighter.rig.rigfile")
     for name in ("laptop", "wall", "cave"):
         try:
             rig = rigfile.load_rig(name)

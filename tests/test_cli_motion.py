@@ -10,13 +10,13 @@ import sys
 import numpy as np
 import pytest
 
-from motion.bvh import read_bvh
-from motion.fk import forward_kinematics
+from vrfighter.motion.bvh import read_bvh
+from vrfighter.motion.fk import forward_kinematics
 
 
 def vrfighter(*args, check=True):
     """Run the command line in a child process; returns the CompletedProcess."""
-    proc = subprocess.run([sys.executable, "-m", "runtime.cli", *map(str, args)],
+    proc = subprocess.run([sys.executable, "-m", "vrfighter", *map(str, args)],
                           capture_output=True, text=True, timeout=300)
     if check and proc.returncode != 0:
         raise AssertionError(f"exit {proc.returncode}\nstdout:{proc.stdout}\nstderr:{proc.stderr}")
@@ -130,13 +130,13 @@ def test_bench_json_has_figures_and_units(mocap_dir):
 
 
 def test_run_sim_without_any_data_says_how_to_get_it(tmp_path, monkeypatch, capsys):
-    import runtime.datadir
-    from runtime import cli
+    import vrfighter.runtime.datadir
+    from vrfighter.runtime import cli
 
     monkeypatch.delenv("VRFIGHTER_DATA", raising=False)
     monkeypatch.setenv("HOME", str(tmp_path))
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    monkeypatch.setattr(runtime.datadir, "checkout_data_dir", lambda root: None)
+    monkeypatch.setattr(vrfighter.runtime.datadir, "checkout_data_dir", lambda root: None)
     assert cli.main(["run", "--sim", "--no-fetch"]) == 2
     err = capsys.readouterr().err
     assert str(tmp_path / "cache" / "vrfighter" / "mocap") in err and "vrfighter data fetch" in err

@@ -9,12 +9,12 @@ import sys
 
 import pytest
 
-from motion.dbcache import open_database
-from motion.strikes import KINDS
-from runtime import cmd_query
+from vrfighter.motion.dbcache import open_database
+from vrfighter.motion.strikes import KINDS
+from vrfighter.runtime import cmd_query
 
 # the real entry point, with `query` registered if runtime/cli.py does not list it (yet)
-ENTRY = ("import sys\nfrom runtime import cli, cmd_query\n"
+ENTRY = ("import sys\nfrom vrfighter.runtime import cli, cmd_query\n"
          "if cmd_query not in cli.COMMANDS:\n    cli.COMMANDS = tuple(cli.COMMANDS) + (cmd_query,)\n"
          "sys.exit(cli.main(sys.argv[1:]))\n")
 JSON_FIELDS = {"clip": str, "actor": str, "kind": str, "start_frame": int, "hit_frame": int, "score": float,

@@ -14,9 +14,9 @@ import time
 
 import pytest
 
-from drivers.dtrack import Body, Flystick, Frame, Marker, encode
-from drivers.recording import RecordingError, RecordingWriter, read_recording
-from runtime import cmd_tracker
+from vrfighter.drivers.dtrack import Body, Flystick, Frame, Marker, encode
+from vrfighter.drivers.recording import RecordingError, RecordingWriter, read_recording
+from vrfighter.runtime import cmd_tracker
 
 ROT = (0.911812, -0.038421, 0.408806, 0.095040, 0.988324, -0.119094, -0.399457, 0.147444, 0.904817)
 
@@ -24,7 +24,7 @@ ROT = (0.911812, -0.038421, 0.408806, 0.095040, 0.988324, -0.119094, -0.399457, 
 def cli(argv: list[str]) -> int:
     """Run ``vrfighter <argv>``: through runtime.cli once the command is wired there, else with
     a parser holding only this command."""
-    from runtime import cli as top
+    from vrfighter.runtime import cli as top
     if cmd_tracker in getattr(top, "COMMANDS", ()):
         return top.main(argv)
     parser = argparse.ArgumentParser(prog="vrfighter")

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion.clustering import (POSE_POINTS, Clustering, cluster_poses, default_k, facing, kmeans,
+from vrfighter.motion.clustering import (POSE_POINTS, Clustering, cluster_poses, default_k, facing, kmeans,
                                pose_features, pose_points, reference_layout, root_frames, similar_poses,
                                yaw_of)
-from motion.io import load_motion
-from motion.mirep import encode, layout_of
+from vrfighter.motion.io import load_motion
+from vrfighter.motion.mirep import encode, layout_of
 
 
 def blobs(n_per: int, centres: np.ndarray, spread: float, seed: int = 1):

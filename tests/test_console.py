@@ -10,9 +10,9 @@ import time
 
 import pytest
 
-from rig.rigfile import load_rig
-from runtime.commands import CommandBus, terminal_key_map_from_rig
-from runtime.console import (ConsoleStatus, KeyDecoder, KeyReader, LastStrike, RateMeter, StatusBoard,
+from vrfighter.rig.rigfile import load_rig
+from vrfighter.runtime.commands import CommandBus, terminal_key_map_from_rig
+from vrfighter.runtime.console import (ConsoleStatus, KeyDecoder, KeyReader, LastStrike, RateMeter, StatusBoard,
                              keys_help, render_status, screen_update)
 
 

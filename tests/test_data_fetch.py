@@ -20,8 +20,8 @@ from pathlib import Path
 
 import pytest
 
-from runtime import datasets
-from runtime.datasets import FetchReport, load_manifest
+from vrfighter.runtime import datasets
+from vrfighter.runtime.datasets import FetchReport, load_manifest
 
 # A fast but complete subset: a CMU skeleton + motion (and the BVH derived from them), the
 # Bandai-Namco punch take with its label and licence, the Boxing_Toes take, one HDM05 pair.
@@ -109,7 +109,7 @@ def by_path(report: FetchReport) -> dict:
 def cli_main():
     """runtime.cli.main; skips while sibling command modules of other engineers are missing."""
     try:
-        from runtime.cli import main
+        from vrfighter.runtime.cli import main
     except ImportError as exc:
         pytest.skip(f"runtime.cli not importable yet: {exc}")
     return main
@@ -188,7 +188,7 @@ def test_fetch_subset_is_byte_identical_and_second_run_skips(mocap_dir, tmp_path
     assert "data fetch" in capsys.readouterr().err  # the tqdm bar went to stderr
 
     # the derived BVH has the cgspeed layout of the reference copy and the same motion
-    from motion.bvh import read_bvh
+    from vrfighter.motion.bvh import read_bvh
     ours = read_bvh(dest / "cmu-mocap/bvh/135_08.bvh")
     reference = read_bvh(mocap_dir / "cmu-mocap/bvh/135_08.bvh")
     assert ours.skeleton.names == reference.skeleton.names

@@ -7,14 +7,14 @@ from collections import defaultdict
 import numpy as np
 import pytest
 
-from motion.clustering import POSE_POINTS, default_k, pose_features
-from motion.database import (Database, TakeFile, actor_label, build_database, discover_takes, pose_stride,
+from vrfighter.motion.clustering import POSE_POINTS, default_k, pose_features
+from vrfighter.motion.database import (Database, TakeFile, actor_label, build_database, discover_takes, pose_stride,
                              skeleton_signature)
-from motion.fk import forward_kinematics
-from motion.io import load_motion
-from motion.mirep import PoseDecoder, canonical_targets
-from motion.retarget import floor_height
-from motion.strikes import HIT_POINT, KINDS
+from vrfighter.motion.fk import forward_kinematics
+from vrfighter.motion.io import load_motion
+from vrfighter.motion.mirep import PoseDecoder, canonical_targets
+from vrfighter.motion.retarget import floor_height
+from vrfighter.motion.strikes import HIT_POINT, KINDS
 
 EXPECTED_ACTORS = {"cmu:13", "cmu:135", "hdm05:HDM_bd", "hdm05:HDM_bk", "hdm05:HDM_dg", "hdm05:HDM_mm",
                    "hdm05:HDM_tr", "assimp:Boxing_Toes", "bandai:dataset-1"}
@@ -173,7 +173,7 @@ def test_pose_points_are_what_the_search_decodes_for_the_actor(db):
     decoded = PoseDecoder(actor.layout).positions(c.mi, frame)
     world = np.array([decoded[actor.layout.points[p]] for p in POSE_POINTS])
     axes_origin = c.mi.frames(slice(frame, frame + 1))
-    from motion.clustering import cloud
+    from vrfighter.motion.clustering import cloud
     _, origins, axes = cloud(actor.layout, axes_origin)
     np.testing.assert_allclose((world - origins[0]) @ axes[0], db.pose_points[row], atol=1e-5)
     np.testing.assert_allclose(pose_features(axes_origin)[0], db.pose_features[row], atol=1e-5)

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from runtime import datadir
-from runtime.datadir import DataDirError, resolve_data_dir
+from vrfighter.runtime import datadir
+from vrfighter.runtime.datadir import DataDirError, resolve_data_dir
 
 
 @pytest.fixture

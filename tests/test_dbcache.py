@@ -10,8 +10,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from motion.database import DatabaseError
-from motion.dbcache import CACHE_FORMAT, CacheError, CacheWarning, open_database, read_cache, save_cache
+from vrfighter.motion.database import DatabaseError
+from vrfighter.motion.dbcache import CACHE_FORMAT, CacheError, CacheWarning, open_database, read_cache, save_cache
 
 BANDAI = "bandai-namco-research-motiondataset"
 FILES = ([f"hdm05/asf_amc/HDM_bd_kickLFront1Reps_00{i}_120.amc" for i in range(1, 5)]
@@ -196,7 +196,7 @@ def test_a_cache_with_a_wrong_digest_or_format_is_not_used(built, tmp_path):
     with pytest.raises(CacheError, match="digest"):
         read_cache(tmp_path / "tampered.npz")
 
-    from motion.dbcache import _digest
+    from vrfighter.motion.dbcache import _digest
     meta = json.loads(str(arrays["meta"]))
     meta["format"] = CACHE_FORMAT + 1
     other = {k: v for k, v in arrays.items() if k != "digest"}

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from drivers.dtrack_command import (CommandError, CommandProtocolError, CommandTimeout, DTrackCommand,
+from vrfighter.drivers.dtrack_command import (CommandError, CommandProtocolError, CommandTimeout, DTrackCommand,
                                     Message, Reply, ReplySplitter, encode_command, parse_reply)
 
 

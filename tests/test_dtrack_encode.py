@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from drivers.dtrack import (Body, CameraStatus, Finger, Flystick, FlystickV1, Frame, Hand, Human,
+from vrfighter.drivers.dtrack import (Body, CameraStatus, Finger, Flystick, FlystickV1, Frame, Hand, Human,
                             InertialBody, Joint, Marker, Reference, SystemStatus, Tool, ToolV1, Ts2,
                             button_words, encode, encode_lines, parse)
 from test_dtrack_parse import EXPECTED, MANUAL

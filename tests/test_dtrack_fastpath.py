@@ -9,12 +9,12 @@ import sys
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-import drivers.dtrack  # noqa: F401 - loads the module
-from drivers.dtrack import encode, parse
+import vrfighter.drivers.dtrack  # noqa: F401 - loads the module
+from vrfighter.drivers.dtrack import encode, parse
 from test_dtrack_encode import frames
 from test_dtrack_parse import GOOD, INSERTS
 
-P = sys.modules["drivers.dtrack.parse"]
+P = sys.modules["vrfighter.drivers.dtrack.parse"]
 
 
 def _same(data: bytes):

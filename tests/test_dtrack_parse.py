@@ -13,7 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from drivers.dtrack import (Body, CameraStatus, Finger, Flystick, FlystickV1, Frame, Hand, Human,
+from vrfighter.drivers.dtrack import (Body, CameraStatus, Finger, Flystick, FlystickV1, Frame, Hand, Human,
                             InertialBody, Joint, Marker, ParseError, Reference, SystemStatus, Tool,
                             Ts2, parse)
 

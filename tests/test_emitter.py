@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 import usb.backend.libusb1
 
-from drivers import emitter as em
-from drivers.emitter import Eye
+from vrfighter.drivers import emitter as em
+from vrfighter.drivers.emitter import Eye
 from fake_nvstusb import FakeBackend, FakeEmitter
 
 CODE = bytes(range(16))

@@ -9,12 +9,12 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from calibration.library import CHARACTERS_FILE
-from motion.characters import load_characters
-from rig.head import HeadStatus
-from rig.rigfile import load_rig
-from runtime.commands import BusCommand
-from runtime.fighter import (Fighter, FighterParams, FighterState, Reach, RootPose, guard_band,
+from vrfighter.calibration.library import CHARACTERS_FILE
+from vrfighter.motion.characters import load_characters
+from vrfighter.rig.head import HeadStatus
+from vrfighter.rig.rigfile import load_rig
+from vrfighter.runtime.commands import BusCommand
+from vrfighter.runtime.fighter import (Fighter, FighterParams, FighterState, Reach, RootPose, guard_band,
                              limb_band, reach_of, wrap_angle)
 
 DT = 1 / 60
@@ -62,9 +62,9 @@ def names(out):
 
 def test_reach_is_the_pelvis_to_hit_point_chain(characters):
     man = reach_of(characters["man"])
-    from motion.bodymap import find_body_map
-    from motion.characters import build_skeleton
-    from motion.morphology import measure
+    from vrfighter.motion.bodymap import find_body_map
+    from vrfighter.motion.characters import build_skeleton
+    from vrfighter.motion.morphology import measure
     sk = build_skeleton(characters["man"])
     chains = measure(sk, find_body_map(sk)).chain_lengths
     assert man.chains["right_punch"] == pytest.approx(chains["right_wrist"])

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from rig.filters import (OneEuro, OneEuroConfig, OneEuroOrientation, OneEuroPoint, predict_orientation,
+from vrfighter.rig.filters import (OneEuro, OneEuroConfig, OneEuroOrientation, OneEuroPoint, predict_orientation,
                          predict_point, smoothing_factor)
-from rig.geometry import (quat_conj, quat_from_matrix, quat_from_rotvec, quat_mul, quat_slerp,
+from vrfighter.rig.geometry import (quat_conj, quat_from_matrix, quat_from_rotvec, quat_mul, quat_slerp,
                           quat_to_matrix, quat_to_rotvec)
 
 DT = 1.0 / 60.0

@@ -14,14 +14,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from drivers.dtrack.frame import Body, Frame, Marker, rot_from_matrix
-from rig.geometry import RigidTransform, kabsch
-from rig.head import HeadSolver, HeadStatus, HeadTracker, MarkerMatcher, eyes_of, kabsch_small
-from rig.rigfile import Glasses, HeadConfig, TrackerConfig, load_rig
-from sim.constellation import DEFAULT_GLASSES_MM, MarkerModel
-from sim.head_motion import RandomWalk, ScriptedDodge, StandingSway
-from sim.room import TrackerToRoom
-from sim.tracker import SimConfig, SimTracker
+from vrfighter.drivers.dtrack.frame import Body, Frame, Marker, rot_from_matrix
+from vrfighter.rig.geometry import RigidTransform, kabsch
+from vrfighter.rig.head import HeadSolver, HeadStatus, HeadTracker, MarkerMatcher, eyes_of, kabsch_small
+from vrfighter.rig.rigfile import Glasses, HeadConfig, TrackerConfig, load_rig
+from vrfighter.sim.constellation import DEFAULT_GLASSES_MM, MarkerModel
+from vrfighter.sim.head_motion import RandomWalk, ScriptedDodge, StandingSway
+from vrfighter.sim.room import TrackerToRoom
+from vrfighter.sim.tracker import SimConfig, SimTracker
 
 RIG = load_rig("wall")
 FRAMES = 900      # 15 s at 60 Hz

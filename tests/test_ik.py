@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from motion import ik
+from vrfighter.motion import ik
 
 FRAME = ik.IDENTITY
 

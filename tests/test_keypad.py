@@ -11,8 +11,8 @@ import time
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from drivers import keypad as kp
-from drivers.keypad import Command, KeyEvent, SupervisorCommand
+from vrfighter.drivers import keypad as kp
+from vrfighter.drivers.keypad import Command, KeyEvent, SupervisorCommand
 
 KP_1, KP_3, KP_4, KP_6 = 0x59, 0x5B, 0x5C, 0x5E
 KP_PLUS, KP_MINUS = 0x57, 0x56

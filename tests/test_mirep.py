@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from motion.fk import forward_kinematics
-from motion.io import load_motion
-from motion.mirep import (PoseDecoder, chain_walk, decode, encode, encode_positions, layout_of,
+from vrfighter.motion.fk import forward_kinematics
+from vrfighter.motion.io import load_motion
+from vrfighter.motion.mirep import (PoseDecoder, chain_walk, decode, encode, encode_positions, layout_of,
                           limb_decode, limb_encode, swing)
 
 AXIAL = {"pelvis", "spine_base", "chest", "neck_base", "head", "head_top"}
@@ -150,7 +150,7 @@ def test_representation_is_invariant_to_where_the_actor_stands(mocap_dir):
 def test_pose_decoder_three_vertex_chains_and_given_mids_agree_with_the_clip_decoder(mocap_dir):
     """The per-frame path's shortcuts: chains of 3 vertices (the unrolled walk) and middle-joint
     directions handed in by the caller instead of the swivels give the same positions."""
-    from motion.adaptation import CHAIN_VERTICES, _mids, resample_chain, rows_of, unpack
+    from vrfighter.motion.adaptation import CHAIN_VERTICES, _mids, resample_chain, rows_of, unpack
 
     motion = load_motion(mocap_dir / "cmu-mocap/bvh/135_07.bvh")
     layout = layout_of(motion.skeleton)

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from motion.bodymap import find_body_map
-from motion.model import Skeleton
-from motion.morphology import (ANKLE_HEIGHT_PER_SHANK, CHAIN_END_POINTS, HAND_PER_FOREARM,
+from vrfighter.motion.bodymap import find_body_map
+from vrfighter.motion.model import Skeleton
+from vrfighter.motion.morphology import (ANKLE_HEIGHT_PER_SHANK, CHAIN_END_POINTS, HAND_PER_FOREARM,
                                HEAD_PER_LEG, Morphology, measure, morphology_table)
 
 
@@ -189,8 +189,8 @@ def load(mocap_dir: Path, kind: str, rel: str) -> Skeleton:
     if not path.is_file():
         pytest.skip(f"{path} not present")
     if kind == "asf":
-        return pytest.importorskip("motion.asf_amc").read_asf(path)
-    from motion.bvh import read_bvh
+        return pytest.importorskip("vrfighter.motion.asf_amc").read_asf(path)
+    from vrfighter.motion.bvh import read_bvh
     return read_bvh(path).skeleton
 
 
@@ -242,8 +242,8 @@ def test_bandai(mocap_dir):
     path = mocap_dir / rel
     if not path.is_file():
         pytest.skip(f"{path} not present")
-    from motion.bvh import read_bvh
-    from motion.fk import forward_kinematics
+    from vrfighter.motion.bvh import read_bvh
+    from vrfighter.motion.fk import forward_kinematics
     motion = read_bvh(path)
     sk = motion.skeleton
     bm = find_body_map(sk)

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from rig.projection import (OffAxis, ProjectionError, eye_distance, for_screen, frustum, ndc_to_pixels,
+from vrfighter.rig.projection import (OffAxis, ProjectionError, eye_distance, for_screen, frustum, ndc_to_pixels,
                             off_axis, project, screen_frame, stereo_pair)
 
 NDC_CORNERS = np.array([[-1.0, -1.0], [1.0, -1.0], [-1.0, 1.0], [1.0, 1.0]])

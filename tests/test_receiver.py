@@ -11,8 +11,8 @@ import time
 
 import pytest
 
-from drivers.dtrack import Body, Frame, Marker, encode
-from drivers.receiver import (FIREWALL_PAYLOAD, Receiver, ReceiverEvent, StreamMonitor, open_socket,
+from vrfighter.drivers.dtrack import Body, Frame, Marker, encode
+from vrfighter.drivers.receiver import (FIREWALL_PAYLOAD, Receiver, ReceiverEvent, StreamMonitor, open_socket,
                               peek_fr)
 
 ROT = (0.911812, -0.038421, 0.408806, 0.095040, 0.988324, -0.119094, -0.399457, 0.147444, 0.904817)

@@ -9,13 +9,13 @@ import logging
 import numpy as np
 import pytest
 
-from runtime.render import context as render_context
-from runtime.render.context import FALLBACK_CHAIN, fallback_mode
-from runtime.render.presenters import (GL_BACK, GL_BACK_LEFT, GL_BACK_RIGHT, MODES, FrameSequentialPresenter,
+from vrfighter.runtime.render import context as render_context
+from vrfighter.runtime.render.context import FALLBACK_CHAIN, fallback_mode
+from vrfighter.runtime.render.presenters import (GL_BACK, GL_BACK_LEFT, GL_BACK_RIGHT, MODES, FrameSequentialPresenter,
                                        OffscreenTarget, QuadBufferPresenter, make_presenter)
-from runtime.render.scene import FighterPose, Scene, SceneState
-from runtime.render.still import default_rig, mannequin
-from runtime.render.views import wall_views
+from vrfighter.runtime.render.scene import FighterPose, Scene, SceneState
+from vrfighter.runtime.render.still import default_rig, mannequin
+from vrfighter.runtime.render.views import wall_views
 
 SIZE = (96, 72)
 
@@ -141,7 +141,7 @@ def test_fallback_chain_goes_to_frame_sequential_only_with_an_emitter():
 
 def test_the_fallback_is_logged_as_one_line(monkeypatch, caplog):
     """open_display with a window that refuses STEREO (as Mesa does), without X: one warning."""
-    from runtime.render import window as window_module
+    from vrfighter.runtime.render import window as window_module
 
     opened = []
 

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime.render.presenters import MonoPresenter, OffscreenTarget
-from runtime.render.scene import (BACKGROUND, CHARACTER_COLOURS, HEAD_COLOUR, TARGET_COLOUR, FighterPose,
+from vrfighter.runtime.render.presenters import MonoPresenter, OffscreenTarget
+from vrfighter.runtime.render.scene import (BACKGROUND, CHARACTER_COLOURS, HEAD_COLOUR, TARGET_COLOUR, FighterPose,
                                   Scene, SceneState, character_colour)
-from runtime.render.still import default_rig, mannequin
-from runtime.render.views import OperatorCamera, StereoViews, wall_views
+from vrfighter.runtime.render.still import default_rig, mannequin
+from vrfighter.runtime.render.views import OperatorCamera, StereoViews, wall_views
 
 SIZE = (320, 240)
 BG = np.round(np.asarray(BACKGROUND) * 255).astype(int)
@@ -92,7 +92,7 @@ def test_a_character_colour_is_drawn_in_that_colour(ctx):
 def test_operator_view_shows_head_target_and_hud_but_the_wall_view_does_not(ctx):
     rig = default_rig()
     positions, parents = mannequin(rig.fighter_position)
-    from runtime.render.hud import HudState
+    from vrfighter.runtime.render.hud import HudState
 
     state = SceneState([FighterPose(positions, parents)], head=rig.head_centre, target=rig.target,
                        hud=HudState(8.3, "tracked", "guard", "man", 0.012))
@@ -141,7 +141,7 @@ def test_a_frame_writes_instance_data_into_buffers_made_once(ctx):
 def test_zero_length_bones_and_their_duplicate_spheres_are_dropped():
     positions = np.array([[0.0, 1.0, -0.5], [0.0, 1.0, -0.5], [0.2, 1.2, -0.5]])
     parents = np.array([-1, 0, 1])
-    from runtime.render.scene import fighter_instances
+    from vrfighter.runtime.render.scene import fighter_instances
 
     bones, joints = fighter_instances(FighterPose(positions, parents))
     assert len(bones) == 1 and len(joints) == 2  # joint 1 sits on joint 0: one sphere for both

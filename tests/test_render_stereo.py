@@ -7,11 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime.render.presenters import (DUBOIS_LEFT, DUBOIS_RIGHT, AnaglyphPresenter, MonoPresenter,
+from vrfighter.runtime.render.presenters import (DUBOIS_LEFT, DUBOIS_RIGHT, AnaglyphPresenter, MonoPresenter,
                                        OffscreenTarget, make_presenter, output_size)
-from runtime.render.scene import BACKGROUND, FighterPose, Scene, SceneState
-from runtime.render.still import default_rig, mannequin
-from runtime.render.views import OperatorCamera, Screen, StereoViews, eye_positions, wall_views
+from vrfighter.runtime.render.scene import BACKGROUND, FighterPose, Scene, SceneState
+from vrfighter.runtime.render.still import default_rig, mannequin
+from vrfighter.runtime.render.views import OperatorCamera, Screen, StereoViews, eye_positions, wall_views
 
 EYE = (160, 120)
 

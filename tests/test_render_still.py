@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from conftest import REPO
-from runtime import cmd_render
-from runtime.render.still import (StillError, default_rig, load_still_rig, mannequin, parse_pose_spec,
+from vrfighter.runtime import cmd_render
+from vrfighter.runtime.render.still import (StillError, default_rig, load_still_rig, mannequin, parse_pose_spec,
                                   place_in_room, render_still, still_state)
-from runtime.render.views import OperatorCamera, Screen, eye_positions, wall_views
+from vrfighter.runtime.render.views import OperatorCamera, Screen, eye_positions, wall_views
 
 
 def render_still_cli(*argv, data=None):

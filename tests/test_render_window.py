@@ -23,13 +23,13 @@ import pytest
 
 glfw = pytest.importorskip("glfw")
 
-from runtime.render import window as window_module  # noqa: E402
-from runtime.render.context import open_display  # noqa: E402
-from runtime.render.presenters import make_presenter, read_image  # noqa: E402
-from runtime.render.scene import BACKGROUND, CHARACTER_COLOURS, FighterPose, Scene, SceneState  # noqa: E402
-from runtime.render.still import default_rig, mannequin  # noqa: E402
-from runtime.render.views import StereoViews, wall_views  # noqa: E402
-from runtime.render.window import (CloseEvent, KeyEvent, ResizeEvent, StereoUnavailable, Window,  # noqa: E402
+from vrfighter.runtime.render import window as window_module  # noqa: E402
+from vrfighter.runtime.render.context import open_display  # noqa: E402
+from vrfighter.runtime.render.presenters import make_presenter, read_image  # noqa: E402
+from vrfighter.runtime.render.scene import BACKGROUND, CHARACTER_COLOURS, FighterPose, Scene, SceneState  # noqa: E402
+from vrfighter.runtime.render.still import default_rig, mannequin  # noqa: E402
+from vrfighter.runtime.render.views import StereoViews, wall_views  # noqa: E402
+from vrfighter.runtime.render.window import (CloseEvent, KeyEvent, ResizeEvent, StereoUnavailable, Window,  # noqa: E402
                                    terminate_glfw)
 
 
@@ -308,8 +308,8 @@ def test_no_display_gives_a_clear_error(monkeypatch):
 def test_a_windowed_session_takes_window_keys_and_ends_on_close(xvfb, mocap_dir, tmp_path):
     """`vrfighter run --sim` with a display: the operator view in a window, the rig's keys in
     the window (D = right_punch in the laptop rig), and the close button ends the session."""
-    from runtime.session import Session, SessionOptions
-    from runtime.sessionlog import read_log
+    from vrfighter.runtime.session import Session, SessionOptions
+    from vrfighter.runtime.sessionlog import read_log
     sent = {}
 
     def on_frame(session, k, t):

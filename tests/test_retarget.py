@@ -8,13 +8,13 @@ import sys
 import numpy as np
 import pytest
 
-from calibration.library import CHARACTERS_FILE
-from motion.bvh import read_bvh
-from motion.characters import build_skeleton, load_characters
-from motion.fk import forward_kinematics
-from motion.io import load_motion
-from motion.mirep import layout_of
-from motion.retarget import detect_contacts, floor_height, retarget
+from vrfighter.calibration.library import CHARACTERS_FILE
+from vrfighter.motion.bvh import read_bvh
+from vrfighter.motion.characters import build_skeleton, load_characters
+from vrfighter.motion.fk import forward_kinematics
+from vrfighter.motion.io import load_motion
+from vrfighter.motion.mirep import layout_of
+from vrfighter.motion.retarget import detect_contacts, floor_height, retarget
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +73,7 @@ def test_retargeted_bones_have_the_characters_lengths(mocap_dir, characters):
 def test_retarget_command_writes_a_bvh_both_readers_agree_on(mocap_dir, tmp_path):
     bvhio = pytest.importorskip("bvhio")
     out = tmp_path / "child.bvh"
-    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "motion", "retarget",
+    proc = subprocess.run([sys.executable, "-m", "vrfighter", "motion", "retarget",
                            str(mocap_dir / "cmu-mocap/bvh/135_09.bvh"), "--character", "child", "--out", str(out)],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
@@ -91,7 +91,7 @@ def test_retarget_command_writes_a_bvh_both_readers_agree_on(mocap_dir, tmp_path
 
 
 def test_retarget_command_rejects_an_unknown_character(mocap_dir, tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "runtime.cli", "motion", "retarget",
+    proc = subprocess.run([sys.executable, "-m", "vrfighter", "motion", "retarget",
                            str(mocap_dir / "cmu-mocap/bvh/135_09.bvh"), "--character", "giant",
                            "--out", str(tmp_path / "x.bvh")], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "giant" in proc.stderr and "Traceback" not in proc.stderr

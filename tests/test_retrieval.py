@@ -10,17 +10,17 @@ import statistics
 import numpy as np
 import pytest
 
-from bench.bench_retrieval import agrees, request_set, run_query, stratified_clips, synthetic_database
-from calibration.library import CHARACTERS_FILE
-from motion.alignment import apply_alignment, kovar_align
-from motion.characters import build_skeleton, load_characters
-from motion.clustering import POSE_POINTS, pose_features, root_frames, to_root
-from motion.dbcache import open_database
-from motion.io import load_motion
-from motion.mirep import MIClip, canonical_targets, layout_of
-from motion.retrieval import (LIMBS, STAGES, CloudIndex, Fit, Request, RequestError, Retriever, SearchParams,
+from vrfighter.bench.bench_retrieval import agrees, request_set, run_query, stratified_clips, synthetic_database
+from vrfighter.calibration.library import CHARACTERS_FILE
+from vrfighter.motion.alignment import apply_alignment, kovar_align
+from vrfighter.motion.characters import build_skeleton, load_characters
+from vrfighter.motion.clustering import POSE_POINTS, pose_features, root_frames, to_root
+from vrfighter.motion.dbcache import open_database
+from vrfighter.motion.io import load_motion
+from vrfighter.motion.mirep import MIClip, canonical_targets, layout_of
+from vrfighter.motion.retrieval import (LIMBS, STAGES, CloudIndex, Fit, Request, RequestError, Retriever, SearchParams,
                               Selection, Weights, fit_pair, guard_pose, kind_of_limb, pose_of_clip, pose_of_motion)
-from motion.strikes import HIT_POINT, KINDS
+from vrfighter.motion.strikes import HIT_POINT, KINDS
 
 HEAD_TARGETS = [(x, y, z) for x in (-0.2, 0.0, 0.2) for y in (1.3, 1.6) for z in (0.5, 0.8)]
 """The fixed set of head targets of the morphology test (fighter root frame, m)."""
@@ -241,8 +241,8 @@ def test_alignment_and_predicted_hit_match_an_independent_retarget(db, retriever
 
 
 def _chain(character, point):
-    from motion.bodymap import find_body_map
-    from motion.morphology import measure
+    from vrfighter.motion.bodymap import find_body_map
+    from vrfighter.motion.morphology import measure
 
     skeleton = build_skeleton(character)
     return measure(skeleton, find_body_map(skeleton)).chain_lengths[point]

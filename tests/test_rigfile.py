@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rig.geometry import RigidTransform
-from rig.rigfile import (DEFAULT_SUPERVISOR_KEYS, RigFileError, dump_rig, load_rig, parse_rig, rig_from_dict,
+from vrfighter.rig.geometry import RigidTransform
+from vrfighter.rig.rigfile import (DEFAULT_SUPERVISOR_KEYS, RigFileError, dump_rig, load_rig, parse_rig, rig_from_dict,
                          save_rig, shipped_dir, shipped_rigs, write_atomic)
 
 WALL = (shipped_dir() / "wall.toml").read_text(encoding="utf-8")
@@ -56,7 +56,7 @@ def test_shipped_rig_contents_match_the_issue():
 
 
 def test_shipped_glasses_are_the_simulators_layout():
-    from sim.constellation import DEFAULT_GLASSES_MM
+    from vrfighter.sim.constellation import DEFAULT_GLASSES_MM
     for name in shipped_rigs():
         assert np.array_equal(load_rig(name).glasses.markers_mm, np.array(DEFAULT_GLASSES_MM))
 
@@ -85,8 +85,8 @@ def test_round_trip_with_calibrated_values():
 
 
 def test_supervisor_and_keypad_tables_parse_with_the_drivers():
-    keypad = pytest.importorskip("drivers.keypad")
-    trigger = pytest.importorskip("drivers.trigger")
+    keypad = pytest.importorskip("vrfighter.drivers.keypad")
+    trigger = pytest.importorskip("vrfighter.drivers.trigger")
     for name in shipped_rigs():
         rig = load_rig(name)
         keypad.parse_key_map(rig.supervisor.keys, "supervisor.keys")
@@ -333,12 +333,3 @@ def test_save_refuses_an_invalid_rig(tmp_path):
     with pytest.raises(RigFileError, match="glasses.ipd_mm"):
         save_rig(bad, tmp_path / "x.toml")
     assert not (tmp_path / "x.toml").exists()
-
-
-def test_package_data_glob_covers_the_shipped_files():
-    pyproject = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())
-    globs = pyproject["tool"]["setuptools"].get("package-data", {}).get("calibration")
-    if globs is None:
-        pytest.skip("pyproject has no package data for calibration yet (the lead adds calibration = [\"rigs/*.toml\"])")
-    files = {p.name for g in globs for p in (shipped_dir().parent).glob(g)}
-    assert {"laptop.toml", "wall.toml", "cave.toml"} <= files

@@ -12,13 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from motion.bodymap import find_body_map
-from motion.fk import forward_kinematics
-from motion.io import load_motion
-from motion.morphology import measure
-from motion.segmentation import (SEGMENTATION_VERSION, DetectorParams, detect_strikes,
+from vrfighter.motion.bodymap import find_body_map
+from vrfighter.motion.fk import forward_kinematics
+from vrfighter.motion.io import load_motion
+from vrfighter.motion.morphology import measure
+from vrfighter.motion.segmentation import (SEGMENTATION_VERSION, DetectorParams, detect_strikes,
                                  take_signals)
-from motion.strikes import HIT_POINT, KINDS, Strike
+from vrfighter.motion.strikes import HIT_POINT, KINDS, Strike
 
 HDM05 = sorted(f"hdm05/asf_amc/HDM_{a}_kickLFront1Reps_{i:03d}_120.amc"
                for a, ids in (("bd", range(1, 7)), ("bk", range(7, 13)), ("dg", range(13, 19)),

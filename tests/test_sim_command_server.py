@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from sim.command_server import (MAX_COMMAND_LEN, CommandServer, ControllerState, Message,
+from vrfighter.sim.command_server import (MAX_COMMAND_LEN, CommandServer, ControllerState, Message,
                                 split_commands)
 
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from sim.constellation import (DEFAULT_GLASSES_MM, ConstellationError, GlassesBody, MarkerModel,
+from vrfighter.sim.constellation import (DEFAULT_GLASSES_MM, ConstellationError, GlassesBody, MarkerModel,
                                fit_body, observe, parse_marker_indices, tracked_body)
-from sim.head_motion import HeadPose
-from sim.room import TrackerToRoom
+from vrfighter.sim.head_motion import HeadPose
+from vrfighter.sim.room import TrackerToRoom
 
 POSE = HeadPose(np.array([0.1, 1.65, 2.0]), Rotation.from_euler("YXZ", [20, -5, 3], degrees=True).as_matrix())
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from sim.head_motion import (STANDING_HEAD_M, Dodge, HeadTrack, HeadTrackError, RandomWalk,
+from vrfighter.sim.head_motion import (STANDING_HEAD_M, Dodge, HeadTrack, HeadTrackError, RandomWalk,
                              ScriptedDodge, StandingSway, Volume, format_head_csv, head_rotation,
                              motion_from_name, parse_head_csv, read_head_csv, sample, write_head_csv)
 

@@ -9,13 +9,13 @@ import threading
 import numpy as np
 import pytest
 
-from drivers.dtrack import parse, rot_matrix
-from runtime import cmd_sim
-from sim.constellation import MarkerModel, Occlusion, parse_occlusion
-from sim.head_motion import RandomWalk, ScriptedDodge, StandingSway
-from sim.room import TrackerToRoom
-from sim.sender import frame_offsets, run_paced
-from sim.tracker import SimConfig, SimTracker, euler_deg_from_matrix, replay_items, stream_items
+from vrfighter.drivers.dtrack import parse, rot_matrix
+from vrfighter.runtime import cmd_sim
+from vrfighter.sim.constellation import MarkerModel, Occlusion, parse_occlusion
+from vrfighter.sim.head_motion import RandomWalk, ScriptedDodge, StandingSway
+from vrfighter.sim.room import TrackerToRoom
+from vrfighter.sim.sender import frame_offsets, run_paced
+from vrfighter.sim.tracker import SimConfig, SimTracker, euler_deg_from_matrix, replay_items, stream_items
 
 
 def rx(a):

@@ -1,8 +1,8 @@
 """The simulated tracker over real sockets on loopback: stream, command channel, multicast, replay.
 
-The other side is the rig's own drivers: ``drivers.receiver.Receiver`` (every datagram with its
-arrival time through ``on_datagram``), ``drivers.dtrack_command.DTrackCommand`` and
-``drivers.recording``. The simulator is deterministic per frame, so what it sent for frame ``fr``
+The other side is the rig's own drivers: ``vrfighter.drivers.receiver.Receiver`` (every datagram with its
+arrival time through ``on_datagram``), ``vrfighter.drivers.dtrack_command.DTrackCommand`` and
+``vrfighter.drivers.recording``. The simulator is deterministic per frame, so what it sent for frame ``fr``
 is recomputed here and compared with what arrived.
 """
 
@@ -25,16 +25,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drivers.dtrack import parse
-from drivers.dtrack_command import DTrackCommand
-from drivers.receiver import Receiver
-from drivers.recording import RecordingWriter
-from runtime import cmd_sim
-from sim.command_server import CommandServer, ControllerState
-from sim.constellation import MarkerModel
-from sim.head_motion import StandingSway, motion_from_name, read_head_csv
-from sim.sender import UdpSender
-from sim.tracker import SimConfig, SimTracker, run_stream, stream_items
+from vrfighter.drivers.dtrack import parse
+from vrfighter.drivers.dtrack_command import DTrackCommand
+from vrfighter.drivers.receiver import Receiver
+from vrfighter.drivers.recording import RecordingWriter
+from vrfighter.runtime import cmd_sim
+from vrfighter.sim.command_server import CommandServer, ControllerState
+from vrfighter.sim.constellation import MarkerModel
+from vrfighter.sim.head_motion import StandingSway, motion_from_name, read_head_csv
+from vrfighter.sim.sender import UdpSender
+from vrfighter.sim.tracker import SimConfig, SimTracker, run_stream, stream_items
 
 REPO = Path(__file__).resolve().parents[1]
 POS_TOL_MM = 5e-4 + 1e-9       # printed with 3 decimals
@@ -81,10 +81,10 @@ def check_timing(ok: bool, detail: str) -> None:
 def sim_cli() -> list[str]:
     """The `vrfighter sim-tracker` command line (directly, or through the module's own parser
     until the subcommand is registered in runtime.cli)."""
-    from runtime import cli
+    from vrfighter.runtime import cli
     sub = next(a for a in cli.build_parser()._actions if a.dest == "command")
     if "sim-tracker" in sub.choices:
-        return [sys.executable, "-m", "runtime.cli", "sim-tracker"]
+        return [sys.executable, "-m", "vrfighter", "sim-tracker"]
     harness = ("import argparse, sys; from runtime import cmd_sim; "
                "p = argparse.ArgumentParser(prog='vrfighter'); cmd_sim.register(p.add_subparsers()); "
                "a = p.parse_args(sys.argv[1:]); sys.exit(a.func(a))")

@@ -13,8 +13,8 @@ import time
 import pytest
 import serial
 
-from drivers import trigger as tr
-from drivers.trigger import TriggerEvent as E
+from vrfighter.drivers import trigger as tr
+from vrfighter.drivers.trigger import TriggerEvent as E
 
 ORDER = [E.STRIKE_COMMANDED, E.STRIKE_START, E.HIT, E.STRIKE_COMMANDED, E.STRIKE_START, E.MISS,
          E.CHARACTER_SWITCH, E.MARK]

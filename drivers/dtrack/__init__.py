@@ -8,7 +8,7 @@
 - :mod:`.encode`: ``encode(frame, eol="\\r\\n", record_sep="") -> bytes``, the byte-exact lines a
   controller writes; ``parse(encode(f)) == f`` for frames at print precision.
 
-Used by ``drivers.receiver`` (UDP shell), ``sim`` (the simulated controller) and
+Used by ``vrfighter.drivers.receiver`` (UDP shell), ``sim`` (the simulated controller) and
 ``vrfighter tracker listen|record``.
 """
 

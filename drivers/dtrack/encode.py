@@ -1,4 +1,4 @@
-"""Encoder: a :class:`~drivers.dtrack.frame.Frame` -> the bytes a DTrack controller sends.
+"""Encoder: a :class:`~vrfighter.drivers.dtrack.frame.Frame` -> the bytes a DTrack controller sends.
 
 Pure (no sockets). The number formats are the ones DTrack prints (checked against the manual's
 example lines, see ``tests/test_dtrack_encode.py``):
@@ -19,7 +19,7 @@ counts, ids, button words          ``%d``
 
 So ``parse(encode(frame)) == frame`` whenever the frame's numbers are already at print precision
 (what ``parse`` produces), and ``encode(parse(data)) == data`` for a datagram DTrack wrote with
-these separators. Lines are written in :data:`~drivers.dtrack.frame.LINE_ORDER`, then
+these separators. Lines are written in :data:`~vrfighter.drivers.dtrack.frame.LINE_ORDER`, then
 ``frame.unknown`` verbatim; ``frame.errors`` is not encoded.
 """
 

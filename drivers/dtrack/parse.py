@@ -1,4 +1,4 @@
-"""Parser: one DTrack ASCII datagram (bytes) -> :class:`~drivers.dtrack.frame.Frame`.
+"""Parser: one DTrack ASCII datagram (bytes) -> :class:`~vrfighter.drivers.dtrack.frame.Frame`.
 
 Pure and total: :func:`parse` never raises, and its work is linear in the datagram's size
 (counts are checked against the blocks present before anything is built). What it accepts:
@@ -12,7 +12,7 @@ Pure and total: :func:`parse` never raises, and its work is linear in the datagr
   never the user's locale), ASCII only; NaN, infinities, out-of-range numbers and ``_`` digit
   separators are rejected.
 
-What it reports: each bad line as a :class:`~drivers.dtrack.frame.ParseError` with the 1-based
+What it reports: each bad line as a :class:`~vrfighter.drivers.dtrack.frame.ParseError` with the 1-based
 line, the 1-based column of the offending text and a reason starting with the line's identifier;
 the rest of the frame is kept. Unknown identifiers (lowercase letters and digits, e.g. ``6dcov``)
 are kept verbatim in ``Frame.unknown``. A datagram in which no line has a known identifier is

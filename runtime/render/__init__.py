@@ -8,6 +8,6 @@ per-eye views (the wall's off-axis projection, or an operator camera) by a stere
 - :mod:`.presenters`: quad-buffer, frame-sequential, side-by-side, top-bottom, anaglyph, mono;
 - :mod:`.hud`: the operator's text overlay; :mod:`.still`: one frame to a PNG, headless.
 
-Matrices follow :mod:`rig.projection`: row-major float64 ``(4, 4)``, column vectors,
+Matrices follow :mod:`vrfighter.rig.projection`: row-major float64 ``(4, 4)``, column vectors,
 ``clip = projection @ view @ [x, y, z, 1]`` in the room frame.
 """

@@ -3,7 +3,7 @@
 :class:`LiveRenderer` draws each frame of ``vrfighter run``: the **wall** view (the user's eyes,
 from the head tracker, through the rig's first screen, off-axis) or the **operator** view (the
 supervisor's orbit camera with the user's head, the strike target and the HUD). It renders into
-a window (:class:`~runtime.render.window.Window`, vsync-paced) or, headless, into an offscreen
+a window (:class:`~vrfighter.runtime.render.window.Window`, vsync-paced) or, headless, into an offscreen
 framebuffer on an EGL context (nothing is shown; :attr:`LiveRenderer.frames` counts what was
 drawn and :meth:`read` returns the last image).
 """

@@ -8,7 +8,7 @@
   projection centre of every view (the off-axis wall eye or the operator camera). The shader is
   straight-line code (llvmpipe executes both sides of a branch under a mask) and gets the depth
   from the view matrix's third row and two projection entries, which holds for every projection
-  here (``rig.projection.off_axis`` and ``views.perspective`` share that third row form).
+  here (``vrfighter.rig.projection.off_axis`` and ``views.perspective`` share that third row form).
 - ``LINES``: coloured lines in the room frame (floor grid, screen outlines).
 - Both end with ``u_colour_matrix`` (identity, or an anaglyph eye's matrix) applied to the colour.
 - ``ANAGLYPH``: a full-screen triangle mixing two eye textures through Dubois' matrices (the

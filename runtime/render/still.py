@@ -73,11 +73,11 @@ def default_rig() -> StillRig:
 
 
 def load_still_rig(name_or_path: str) -> StillRig:
-    """A rig file (a path or a shipped rig's name, via :func:`rig.rigfile.load_rig`) as a still's
+    """A rig file (a path or a shipped rig's name, via :func:`vrfighter.rig.rigfile.load_rig`) as a still's
     rig: its screens, the eyes of a viewer at the head's rest position looking at the main wall
     (glasses unrotated) and the fighter's start position. Raises ``RigFileError``."""
-    from rig.head import eyes_of
-    from rig.rigfile import load_rig
+    from vrfighter.rig.head import eyes_of
+    from vrfighter.rig.rigfile import load_rig
 
     rig = load_rig(name_or_path)
     target = np.asarray(rig.head.rest_position_m, dtype=np.float64)
@@ -150,10 +150,10 @@ def pose_from_file(path: str | Path, frame: int, *, at: Sequence[float] = DEFAUL
     """Frame ``frame`` of a BVH/AMC file as ``(positions (J, 3), parents)`` placed in the room
     (:func:`place_in_room`, hips from the body map when it finds them). Raises
     ``MotionFormatError`` for unreadable files, :class:`StillError` for a frame out of range."""
-    from motion.bodymap import find_body_map
-    from motion.errors import BodyMapError
-    from motion.fk import forward_kinematics
-    from motion.io import load_motion
+    from vrfighter.motion.bodymap import find_body_map
+    from vrfighter.motion.errors import BodyMapError
+    from vrfighter.motion.fk import forward_kinematics
+    from vrfighter.motion.io import load_motion
 
     motion = load_motion(path)
     n = motion.n_frames

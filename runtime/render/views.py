@@ -1,11 +1,11 @@
 """Views: where each eye looks from and through what.
 
 A :class:`View` is one eye's ``view`` (room -> eye, rigid) and ``projection`` (eye -> clip)
-matrices plus the eye position, in :mod:`rig.projection`'s conventions (row-major, column
+matrices plus the eye position, in :mod:`vrfighter.rig.projection`'s conventions (row-major, column
 vectors). A :class:`StereoViews` is the left, right and centre (mono) eye of one frame.
 
 - *Wall view* (:func:`wall_views`): the user's tracked eyes through one physical screen, with the
-  off-axis projection of :func:`rig.projection.off_axis`. The screen's corners land on the image
+  off-axis projection of :func:`vrfighter.rig.projection.off_axis`. The screen's corners land on the image
   corners, so the picture lines up with the room.
 - *Operator view* (:class:`OperatorCamera`): a third-person orbit camera for the supervisor's
   monitor or a laptop. Its stereo pair is the same off-axis construction through a virtual screen
@@ -20,7 +20,7 @@ from typing import Iterator, Sequence
 
 import numpy as np
 
-from rig.projection import DEFAULT_FAR_M, DEFAULT_NEAR_M, off_axis
+from vrfighter.rig.projection import DEFAULT_FAR_M, DEFAULT_NEAR_M, off_axis
 
 #: A typical adult interpupillary distance, metres.
 DEFAULT_IPD_M = 0.064
