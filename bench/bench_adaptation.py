@@ -125,7 +125,7 @@ def main() -> None:
     """``python -m bench.bench_adaptation [--quick]``: print this suite's figures alone."""
     import sys
 
-    from vrfighter.runtime.datadir import resolve_data_dir
+    from vrfighter.runtime.data.datadir import resolve_data_dir
 
     data = resolve_data_dir(None)
     for f in run(data.path, quick="--quick" in sys.argv[1:]):

@@ -198,7 +198,7 @@ def run(data_dir: Path, quick: bool = False) -> list[Figure]:
     from vrfighter.motion.characters import load_characters
     from vrfighter.motion.database import discover_takes
     from vrfighter.motion.dbcache import open_database
-    from vrfighter.runtime.cmd_db import default_cache_path
+    from vrfighter.runtime.data.cache import default_cache_path
 
     takes, _ = discover_takes(data_dir) if Path(data_dir).is_dir() else ([], [])
     if not takes:
@@ -338,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m bench.bench_retrieval [--quick] [--data DIR]``: print the tables."""
     import argparse
 
-    from vrfighter.runtime.datadir import resolve_data_dir
+    from vrfighter.runtime.data.datadir import resolve_data_dir
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", metavar="DIR")

@@ -2,7 +2,7 @@
 
 One headless ``vrfighter run --sim`` session on the laptop rig (60 Hz tracker, 60 Hz display,
 offscreen mono render, the shipped demo script's strikes and character switches), through
-:class:`vrfighter.runtime.session.Session` itself. Per stage (tracker, head, behaviour, adaptation,
+:class:`vrfighter.runtime.app.session.Session` itself. Per stage (tracker, head, behaviour, adaptation,
 render, log) the median and 99th percentile of the frames' own timings; the frame period; and
 the latency from a datagram's arrival (receiver thread, monotonic clock) to the start of the
 frame that uses it (goal <= 2 ms median). Baseline in the same process: the bare receiver's
@@ -42,8 +42,8 @@ def _receiver_latency_ms(n: int) -> float:
 
 def run(data_dir: Path | None = None, quick: bool = False) -> list[Figure]:
     """Run one session (``quick``: 6 s, else 20 s) on ``data_dir`` and return the figures."""
-    from vrfighter.runtime.cmd_run import DEMO_SCRIPT
-    from vrfighter.runtime.session import TIMING_KEYS, Session, SessionError, SessionOptions
+    from vrfighter.runtime.app.commands import DEMO_SCRIPT
+    from vrfighter.runtime.app.session import TIMING_KEYS, Session, SessionError, SessionOptions
 
     duration = 6.0 if quick else 20.0
     with tempfile.TemporaryDirectory() as tmp:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -253,13 +252,9 @@ def test_annotated_strikes_applies_an_amend_sidecar(take_135_04, tmp_path):
 # ----------------------------------------------------------------------------- the command
 
 def run_cli(*argv, capsys):
-    from vrfighter.runtime import cmd_strikes
+    from vrfighter.runtime import cli
 
-    parser = argparse.ArgumentParser(prog="vrfighter")
-    parser.add_argument("--data")
-    sub = parser.add_subparsers(dest="command")
-    cmd_strikes.register(sub)
-    args = parser.parse_args([str(a) for a in argv])
+    args = cli.build_parser().parse_args([str(a) for a in argv])
     code = args.func(args)
     out = capsys.readouterr()
     return code, out.out, out.err
@@ -310,11 +305,8 @@ def test_command_errors(mocap_dir, tmp_path, capsys):
     assert code == 0 and json.loads(out)["take"] == "135_04.bvh"
 
 
-def test_strikes_through_cli_main(mocap_dir, monkeypatch, capsys):
-    # until runtime.cli lists cmd_strikes, add it here so main() itself is exercised
-    from vrfighter.runtime import cli, cmd_strikes
-    if cmd_strikes not in cli.COMMANDS:
-        monkeypatch.setattr(cli, "COMMANDS", cli.COMMANDS + (cmd_strikes,))
+def test_strikes_through_cli_main(mocap_dir, capsys):
+    from vrfighter.runtime import cli
     assert cli.main(["--data", str(mocap_dir), "strikes", str(mocap_dir / TAKE), "--json"]) == 0
     assert [s["kind"] for s in json.loads(capsys.readouterr().out)["strikes"]] == \
            ["right_kick", "left_kick", "right_kick"]
@@ -323,9 +315,6 @@ def test_strikes_through_cli_main(mocap_dir, monkeypatch, capsys):
 def test_strikes_is_wired_into_the_command_line(mocap_dir):
     import subprocess
     import sys
-    from vrfighter.runtime import cli, cmd_strikes
-    if cmd_strikes not in cli.COMMANDS:
-        pytest.skip("runtime.cli does not register cmd_strikes yet")
     proc = subprocess.run([sys.executable, "-m", "vrfighter", "--data", str(mocap_dir), "strikes",
                            str(mocap_dir / BANDAI_PUNCH), "--json"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr

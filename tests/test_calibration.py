@@ -24,7 +24,7 @@ from vrfighter.drivers.recording import RecordingWriter
 from vrfighter.rig.geometry import RigidTransform, rotation_angle_deg
 from vrfighter.rig.head import HeadSolver
 from vrfighter.rig.rigfile import MODE_ROTATION, load_rig, save_rig
-from vrfighter.runtime import cmd_calibrate
+from vrfighter.runtime import cli
 from vrfighter.sim.constellation import DEFAULT_GLASSES_MM, MarkerModel
 from vrfighter.sim.head_motion import HeadPose, StandingSway, head_rotation
 from vrfighter.sim.room import TrackerToRoom
@@ -36,11 +36,8 @@ ROOM_POINTS = np.array([[-1.5, 0.0, 0.0], [1.5, 0.0, 0.0], [-1.5, 2.25, 0.0], [1
 
 
 def run_cli(*argv) -> int:
-    from vrfighter.runtime import cli
-    parser = cli.build_parser()
-    if "calibrate" in parser._subparsers._group_actions[0].choices:
-        return cli.main(list(argv))
-    return cmd_calibrate.main(list(argv))
+    """``vrfighter <argv>`` through the real command line; its exit code."""
+    return cli.main(list(argv))
 
 
 def true_transform(seed: int, mode: str = "normal") -> RigidTransform:

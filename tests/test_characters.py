@@ -4,7 +4,6 @@ file / character / field, actors as characters, morphing, and `vrfighter charact
 
 from __future__ import annotations
 
-import argparse
 import glob
 import json
 import math
@@ -21,7 +20,7 @@ from vrfighter.motion.characters import (CANONICAL_JOINTS, DEFAULT_RATIOS, SEGME
                                load_characters, morph, parse_characters, smoothstep)
 from vrfighter.motion.model import Motion
 from vrfighter.motion.morphology import measure
-from vrfighter.runtime import cmd_characters
+from vrfighter.runtime import cli
 
 LIBRARY = load_characters(CHARACTERS_FILE)
 REQUIRED = {"child": 1.20, "woman": 1.56, "man": 1.75, "tall": 2.00}
@@ -516,10 +515,7 @@ def test_morph_restarted_mid_way_is_continuous_and_zero_duration_switches():
 
 
 def run_registered(argv, capsys):
-    parser = argparse.ArgumentParser(prog="vrfighter")
-    sub = parser.add_subparsers(dest="command")
-    cmd_characters.register(sub)
-    args = parser.parse_args(argv)
+    args = cli.build_parser().parse_args(argv)
     code = args.func(args)
     out = capsys.readouterr()
     return code, out.out, out.err
@@ -573,11 +569,7 @@ def test_characters_with_an_actor(mocap_dir, capsys):
     assert actor["name"] == "13_17" and actor["height_m"] == pytest.approx(1.680, abs=0.005)
 
 
-def test_characters_through_cli_main(monkeypatch, capsys):
-    # until runtime.cli lists cmd_characters, add it here so main() itself is exercised
-    from vrfighter.runtime import cli
-    if cmd_characters not in cli.COMMANDS:
-        monkeypatch.setattr(cli, "COMMANDS", cli.COMMANDS + (cmd_characters,))
+def test_characters_through_cli_main(capsys):
     assert cli.main(["characters", "--json"]) == 0
     listing = json.loads(capsys.readouterr().out)
     assert [c["name"] for c in listing][:6] == ["child", "woman", "man", "tall", "long-arms",
@@ -587,9 +579,6 @@ def test_characters_through_cli_main(monkeypatch, capsys):
 def test_characters_is_wired_into_the_command_line():
     import subprocess
     import sys
-    from vrfighter.runtime import cli
-    if cmd_characters not in cli.COMMANDS:
-        pytest.skip("runtime.cli does not register cmd_characters yet")
     proc = subprocess.run([sys.executable, "-m", "vrfighter", "characters", "--json"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr

@@ -12,16 +12,12 @@ import pytest
 
 from vrfighter.motion.strikes import KINDS
 
-# the real entry point, with `db` registered if runtime/cli.py does not list it (yet)
-ENTRY = ("import sys\nfrom vrfighter.runtime import cli, cmd_db\n"
-         "if cmd_db not in cli.COMMANDS:\n    cli.COMMANDS = tuple(cli.COMMANDS) + (cmd_db,)\n"
-         "sys.exit(cli.main(sys.argv[1:]))\n")
 INFO_KEYS = {"clips", "actors", "kinds", "poses", "clusters", "build_seconds"}
 
 
 def vrfighter(*args, check=True, env=None):
     """Run the command line in a child process; returns the CompletedProcess."""
-    proc = subprocess.run([sys.executable, "-c", ENTRY, *map(str, args)], capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, "-m", "vrfighter", *map(str, args)], capture_output=True, text=True,
                           timeout=600, env={**os.environ, **(env or {})})
     if check and proc.returncode != 0:
         raise AssertionError(f"exit {proc.returncode}\nstdout:{proc.stdout}\nstderr:{proc.stderr}")

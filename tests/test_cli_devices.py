@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import struct
 from types import SimpleNamespace
@@ -14,7 +13,7 @@ import usb.backend.libusb1
 
 from vrfighter.drivers import emitter as em
 from fake_nvstusb import FakeBackend, FakeEmitter
-from vrfighter.runtime import cmd_devices
+from vrfighter.runtime.app import devices as app_devices
 
 HID_DEVICES = [
     {"path": b"1-2:1.0", "vendor_id": 0x05AC, "product_id": 0x0250, "serial_number": "",
@@ -29,18 +28,9 @@ PORTS = [SimpleNamespace(device="/dev/ttyUSB0", description="FT232R USB UART",
 
 
 def cli(argv):
-    """Run ``vrfighter devices ...`` through the real command line if wired, else our parser."""
-    try:
-        from vrfighter.runtime import cli as main_cli
-        if cmd_devices in main_cli.COMMANDS:
-            return main_cli.main(["devices", *argv])
-    except ImportError:
-        pass
-    parser = argparse.ArgumentParser(prog="vrfighter")
-    sub = parser.add_subparsers(dest="command")
-    cmd_devices.register(sub)
-    args = parser.parse_args(["devices", *argv])
-    return args.func(args)
+    """Run ``vrfighter devices ...`` through the real command line; its exit code."""
+    from vrfighter.runtime import cli as main_cli
+    return main_cli.main(["devices", *argv])
 
 
 @pytest.fixture
@@ -155,9 +145,9 @@ def absent_opener():
 
 
 def test_no_devices_configured_runs_unchanged():
-    devices = cmd_devices.open_optional_devices({})
+    devices = app_devices.open_optional_devices({})
     assert (devices.emitter, devices.keypad, devices.trigger) == (None, None, None)
-    assert cmd_devices.absent_line(devices.statuses) == (
+    assert app_devices.absent_line(devices.statuses) == (
         "optional devices absent: emitter (not in use); keypad (not in use); trigger (not in use)")
     devices.close()
 
@@ -166,11 +156,11 @@ def test_configured_but_absent_devices_give_one_line(firmware, tmp_path):
     rig = {"emitter": {"firmware": str(firmware)},
            "keypad": {"vendor_id": 0x05AC, "product_id": 0x0250},
            "trigger": {"port": str(tmp_path / "ttyNOPE")}}
-    devices = cmd_devices.open_optional_devices(rig, usb_backend=FakeBackend(), keypad_opener=absent_opener)
+    devices = app_devices.open_optional_devices(rig, usb_backend=FakeBackend(), keypad_opener=absent_opener)
     try:
         assert devices.emitter is None and devices.trigger is None
         assert devices.keypad is not None and not devices.keypad.connected   # still retrying
-        line = cmd_devices.absent_line(devices.statuses)
+        line = app_devices.absent_line(devices.statuses)
         assert line.startswith("optional devices absent: emitter (no NVIDIA 3D Vision emitter")
         assert "keypad (keypad 05ac:0250 not plugged in (open failed); it is used as soon as it appears)" in line
         assert f"trigger (cannot open trigger port {tmp_path}/ttyNOPE" in line
@@ -185,11 +175,11 @@ def test_configured_and_present_devices_open(firmware):
     rig = {"devices": {"emitter": {"firmware": str(firmware), "refresh_hz": 100},
                        "keypad": {"path": "1-2:1.0"},
                        "trigger": {"port": "loop://"}}}
-    devices = cmd_devices.open_optional_devices(
+    devices = app_devices.open_optional_devices(
         rig, usb_backend=FakeBackend(device), keypad_opener=lambda: pad,
         emitter_options={"sleep": lambda s: None})
     try:
-        assert cmd_devices.absent_line(devices.statuses) is None
+        assert app_devices.absent_line(devices.statuses) is None
         assert devices.emitter.refresh_hz == 100 and device.firmware_running
         assert devices.keypad.connected and devices.trigger.url == "loop://"
     finally:
@@ -199,7 +189,7 @@ def test_configured_and_present_devices_open(firmware):
 
 def test_probe_devices_opens_nothing(firmware):
     device = FakeEmitter()
-    statuses = cmd_devices.probe_devices({"emitter": {"firmware": str(firmware)},
+    statuses = app_devices.probe_devices({"emitter": {"firmware": str(firmware)},
                                           "trigger": {"port": "loop://"}},
                                          usb_backend=FakeBackend(device), hid_enumerate=lambda: [])
     assert [(s.kind, s.found) for s in statuses] == [("emitter", True), ("keypad", False), ("trigger", True)]
@@ -210,12 +200,12 @@ def test_disabled_tables_and_vesa_emitters_are_not_in_use(firmware):
     rig = {"devices": {"emitter": {"kind": "none"},
                        "keypad": {"enabled": False, "path": "1-2:1.0"},
                        "trigger": {"enabled": True, "port": "loop://"}}}
-    assert cmd_devices.device_tables(rig) == {"emitter": None, "keypad": None,
+    assert app_devices.device_tables(rig) == {"emitter": None, "keypad": None,
                                               "trigger": {"enabled": True, "port": "loop://"}}
-    devices = cmd_devices.open_optional_devices(rig)
+    devices = app_devices.open_optional_devices(rig)
     try:
         assert devices.trigger is not None
-        assert cmd_devices.absent_line(devices.statuses) == \
+        assert app_devices.absent_line(devices.statuses) == \
             "optional devices absent: emitter (not in use); keypad (not in use)"
     finally:
         devices.close()
@@ -226,9 +216,9 @@ def test_a_loaded_rig_object_is_accepted(firmware):
     rig = SimpleNamespace(devices=SimpleNamespace(
         emitter=device(True, kind="nvstusb", firmware=str(firmware)),
         keypad=device(False, path="1-2:1.0"), trigger=device(True, port="loop://", codes={"hit": 7})))
-    tables = cmd_devices.device_tables(rig)
+    tables = app_devices.device_tables(rig)
     assert tables["keypad"] is None and tables["trigger"]["codes"] == {"hit": 7}
-    statuses = cmd_devices.probe_devices(rig, usb_backend=FakeBackend(FakeEmitter()))
+    statuses = app_devices.probe_devices(rig, usb_backend=FakeBackend(FakeEmitter()))
     assert [(s.kind, s.found) for s in statuses] == [("emitter", True), ("keypad", False), ("trigger", True)]
 
 
@@ -239,9 +229,9 @@ def test_shipped_rigs_run_without_devices():
             rig = rigfile.load_rig(name)
         except Exception as err:  # the rig-file module is another issue's; only its devices matter here
             pytest.skip(f"rig.rigfile.load_rig({name!r}) failed: {err}")
-        devices = cmd_devices.open_optional_devices(rig, usb_backend=FakeBackend())
+        devices = app_devices.open_optional_devices(rig, usb_backend=FakeBackend())
         try:
-            line = cmd_devices.absent_line(devices.statuses)
+            line = app_devices.absent_line(devices.statuses)
             assert line is None or line.startswith("optional devices absent: ")
             assert devices.emitter is None
         finally:

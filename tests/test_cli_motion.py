@@ -130,13 +130,13 @@ def test_bench_json_has_figures_and_units(mocap_dir):
 
 
 def test_run_sim_without_any_data_says_how_to_get_it(tmp_path, monkeypatch, capsys):
-    import vrfighter.runtime.datadir
+    import vrfighter.runtime.data.datadir
     from vrfighter.runtime import cli
 
     monkeypatch.delenv("VRFIGHTER_DATA", raising=False)
     monkeypatch.setenv("HOME", str(tmp_path))
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    monkeypatch.setattr(vrfighter.runtime.datadir, "checkout_data_dir", lambda root: None)
+    monkeypatch.setattr(vrfighter.runtime.data.datadir, "checkout_data_dir", lambda root: None)
     assert cli.main(["run", "--sim", "--no-fetch"]) == 2
     err = capsys.readouterr().err
     assert str(tmp_path / "cache" / "vrfighter" / "mocap") in err and "vrfighter data fetch" in err

@@ -1,8 +1,7 @@
-"""`vrfighter db query` (and its alias `vrfighter query`): one search through the command line."""
+"""`vrfighter db query`: one search through the command line."""
 
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
@@ -11,12 +10,8 @@ import pytest
 
 from vrfighter.motion.dbcache import open_database
 from vrfighter.motion.strikes import KINDS
-from vrfighter.runtime import cmd_query
+from vrfighter.runtime import cli
 
-# the real entry point, with `query` registered if runtime/cli.py does not list it (yet)
-ENTRY = ("import sys\nfrom vrfighter.runtime import cli, cmd_query\n"
-         "if cmd_query not in cli.COMMANDS:\n    cli.COMMANDS = tuple(cli.COMMANDS) + (cmd_query,)\n"
-         "sys.exit(cli.main(sys.argv[1:]))\n")
 JSON_FIELDS = {"clip": str, "actor": str, "kind": str, "start_frame": int, "hit_frame": int, "score": float,
                "predicted_hit": list, "fallback": bool, "search_ms": float}
 
@@ -29,23 +24,11 @@ def cache(mocap_dir, tmp_path_factory):
     return path
 
 
-def parser(db_group: bool = False) -> argparse.ArgumentParser:
-    """A `vrfighter`-like parser with `query` (or `db query`, as cmd_db will register it)."""
-    top = argparse.ArgumentParser(prog="vrfighter")
-    top.add_argument("--data")
-    sub = top.add_subparsers(dest="command")
-    if db_group:
-        db = sub.add_parser("db")
-        cmd_query.register_query(db.add_subparsers(dest="db_command"))
-    else:
-        cmd_query.register(sub)
-    return top
-
-
-def query(capsys, mocap_dir, cache, *args, db_group=False):
-    """Run the command in this process: (exit code, stdout, stderr)."""
-    words = ["--data", str(mocap_dir)] + (["db"] if db_group else []) + ["query", "--db", str(cache), *map(str, args)]
-    ns = parser(db_group).parse_args(words)
+def query(capsys, mocap_dir, cache, *args):
+    """Run ``vrfighter --data DIR db query --db CACHE ARGS`` through the real parser in this
+    process: (exit code, stdout, stderr)."""
+    words = ["--data", str(mocap_dir), "db", "query", "--db", str(cache), *map(str, args)]
+    ns = cli.build_parser().parse_args(words)
     code = ns.func(ns)
     out = capsys.readouterr()
     return code, out.out, out.err
@@ -62,17 +45,6 @@ def test_json_has_the_issue_fields(capsys, mocap_dir, cache):
     assert len(data["predicted_hit"]) == 3 and all(isinstance(v, float) for v in data["predicted_hit"])
     assert data["search_ms"] > 0 and data["from_pose"] == "guard (database)"
     assert data["character"] == "child" and data["limb"] == "right_foot"
-
-
-def test_db_query_through_register_query(capsys, mocap_dir, cache):
-    """`db query` as cmd_db will add it: the same Selection as the alias."""
-    args = ("--character", "tall", "--limb", "left_hand", "--target", -0.1, 1.5, 0.6, "--json")
-    code, out, _ = query(capsys, mocap_dir, cache, *args, db_group=True)
-    alias_code, alias_out, _ = query(capsys, mocap_dir, cache, *args)
-    assert code == alias_code == 0
-    a, b = json.loads(out), json.loads(alias_out)
-    assert (a["clip"], a["start_frame"], a["score"]) == (b["clip"], b["start_frame"], b["score"])
-    assert a["kind"] == "left_punch"
 
 
 def test_text_output_and_poses_from_a_take_or_a_clip(capsys, mocap_dir, cache):
@@ -113,7 +85,7 @@ def test_bad_requests_exit_2_with_a_message(capsys, mocap_dir, cache, args, word
 
 def test_the_real_command_line(mocap_dir, cache):
     """End to end: a child process, the JSON on stdout; a bad character: exit 2, no traceback."""
-    base = [sys.executable, "-c", ENTRY, "--data", str(mocap_dir), "query", "--db", str(cache)]
+    base = [sys.executable, "-m", "vrfighter", "--data", str(mocap_dir), "db", "query", "--db", str(cache)]
     proc = subprocess.run(base + ["--character", "long-arms", "--limb", "left_foot", "--target", "0.1", "1.1",
                                   "0.9", "--json"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr

@@ -1,9 +1,8 @@
-"""``vrfighter tracker listen|record`` (runtime.cmd_tracker) over real loopback UDP, and the
+"""``vrfighter tracker listen|record`` (runtime/cli/cmd_tracker.py) over real loopback UDP, and the
 recording format (drivers.recording)."""
 
 from __future__ import annotations
 
-import argparse
 import base64
 import contextlib
 import io
@@ -16,22 +15,14 @@ import pytest
 
 from vrfighter.drivers.dtrack import Body, Flystick, Frame, Marker, encode
 from vrfighter.drivers.recording import RecordingError, RecordingWriter, read_recording
-from vrfighter.runtime import cmd_tracker
 
 ROT = (0.911812, -0.038421, 0.408806, 0.095040, 0.988324, -0.119094, -0.399457, 0.147444, 0.904817)
 
 
 def cli(argv: list[str]) -> int:
-    """Run ``vrfighter <argv>``: through runtime.cli once the command is wired there, else with
-    a parser holding only this command."""
+    """Run ``vrfighter <argv>`` through the real command line; its exit code."""
     from vrfighter.runtime import cli as top
-    if cmd_tracker in getattr(top, "COMMANDS", ()):
-        return top.main(argv)
-    parser = argparse.ArgumentParser(prog="vrfighter")
-    sub = parser.add_subparsers(dest="command")
-    cmd_tracker.register(sub)
-    args = parser.parse_args(argv)
-    return int(args.func(args) or 0)
+    return top.main(argv)
 
 
 def free_port() -> int:

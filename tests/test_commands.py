@@ -8,7 +8,7 @@ import pytest
 
 from vrfighter.drivers.keypad import Command, KeyMapError, SupervisorCommand
 from vrfighter.rig.rigfile import load_rig
-from vrfighter.runtime.commands import (BusCommand, CommandBus, CommandError, ScriptError, ScriptScheduler,
+from vrfighter.runtime.app.commands import (BusCommand, CommandBus, CommandError, ScriptError, ScriptScheduler,
                               describe_key, from_supervisor, hid_key_map_from_rig, load_script,
                               parse_command, parse_script, terminal_key_map,
                               terminal_key_map_from_rig)

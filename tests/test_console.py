@@ -11,8 +11,8 @@ import time
 import pytest
 
 from vrfighter.rig.rigfile import load_rig
-from vrfighter.runtime.commands import CommandBus, terminal_key_map_from_rig
-from vrfighter.runtime.console import (ConsoleStatus, KeyDecoder, KeyReader, LastStrike, RateMeter, StatusBoard,
+from vrfighter.runtime.app.commands import CommandBus, terminal_key_map_from_rig
+from vrfighter.runtime.app.console import (ConsoleStatus, KeyDecoder, KeyReader, LastStrike, RateMeter, StatusBoard,
                              keys_help, render_status, screen_update)
 
 

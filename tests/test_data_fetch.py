@@ -20,8 +20,8 @@ from pathlib import Path
 
 import pytest
 
-from vrfighter.runtime import datasets
-from vrfighter.runtime.datasets import FetchReport, load_manifest
+from vrfighter.runtime.data import datasets
+from vrfighter.runtime.data.datasets import FetchReport, load_manifest
 
 # A fast but complete subset: a CMU skeleton + motion (and the BVH derived from them), the
 # Bandai-Namco punch take with its label and licence, the Boxing_Toes take, one HDM05 pair.

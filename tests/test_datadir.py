@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from vrfighter.runtime import datadir
-from vrfighter.runtime.datadir import DataDirError, resolve_data_dir
+from vrfighter.runtime.data import datadir
+from vrfighter.runtime.data.datadir import DataDirError, resolve_data_dir
 
 
 @pytest.fixture

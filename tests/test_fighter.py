@@ -13,8 +13,8 @@ from vrfighter.calibration.library import CHARACTERS_FILE
 from vrfighter.motion.characters import load_characters
 from vrfighter.rig.head import HeadStatus
 from vrfighter.rig.rigfile import load_rig
-from vrfighter.runtime.commands import BusCommand
-from vrfighter.runtime.fighter import (Fighter, FighterParams, FighterState, Reach, RootPose, guard_band,
+from vrfighter.runtime.app.commands import BusCommand
+from vrfighter.runtime.app.fighter import (Fighter, FighterParams, FighterState, Reach, RootPose, guard_band,
                              limb_band, reach_of, wrap_angle)
 
 DT = 1 / 60

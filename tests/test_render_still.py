@@ -3,7 +3,6 @@ building blocks (poses placed in the room, rig files), the views, and the README
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 
@@ -11,17 +10,14 @@ import numpy as np
 import pytest
 
 from conftest import REPO
-from vrfighter.runtime import cmd_render
+from vrfighter.runtime import cli
 from vrfighter.runtime.render.still import (StillError, default_rig, load_still_rig, mannequin, parse_pose_spec,
                                   place_in_room, render_still, still_state)
 from vrfighter.runtime.render.views import OperatorCamera, Screen, eye_positions, wall_views
 
 
 def render_still_cli(*argv, data=None):
-    parser = argparse.ArgumentParser(prog="vrfighter")
-    parser.add_argument("--data")
-    cmd_render.register(parser.add_subparsers())
-    args = parser.parse_args((["--data", str(data)] if data else []) + ["render-still", *map(str, argv)])
+    args = cli.build_parser().parse_args((["--data", str(data)] if data else []) + ["render-still", *map(str, argv)])
     return args.func(args)
 
 

@@ -308,8 +308,8 @@ def test_no_display_gives_a_clear_error(monkeypatch):
 def test_a_windowed_session_takes_window_keys_and_ends_on_close(xvfb, mocap_dir, tmp_path):
     """`vrfighter run --sim` with a display: the operator view in a window, the rig's keys in
     the window (D = right_punch in the laptop rig), and the close button ends the session."""
-    from vrfighter.runtime.session import Session, SessionOptions
-    from vrfighter.runtime.sessionlog import read_log
+    from vrfighter.runtime.app.session import Session, SessionOptions
+    from vrfighter.runtime.app.sessionlog import read_log
     sent = {}
 
     def on_frame(session, k, t):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 
@@ -10,9 +9,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from vrfighter.runtime import cmd_report
-from vrfighter.runtime.report import strikes_of, summarize, write_report
-from vrfighter.runtime.sessionlog import SessionLog, make_header, read_log
+from vrfighter.runtime import cli
+from vrfighter.runtime.app.report import strikes_of, summarize, write_report
+from vrfighter.runtime.app.sessionlog import SessionLog, make_header, read_log
 
 STRIKES = [  # (t command, limb, result, error_m, head distance)
     (1.0, "right_hand", "hit", 0.010, 0.02),
@@ -137,10 +136,7 @@ def test_report_of_an_empty_session(tmp_path):
 
 
 def _parse(argv):
-    parser = argparse.ArgumentParser()
-    sub = parser.add_subparsers()
-    cmd_report.register(sub)
-    return parser.parse_args(argv)
+    return cli.build_parser().parse_args(argv)
 
 
 def test_command_json_and_text(tmp_path, capsys):
@@ -171,8 +167,8 @@ def test_report_of_a_session_driven_by_the_real_pieces(tmp_path):
     adaptation (the effector moves straight to the target in 0.5 s): the wiring the runtime does."""
     import math as _math
 
-    from vrfighter.runtime.commands import CommandBus, ScriptScheduler, parse_script
-    from vrfighter.runtime.fighter import Fighter
+    from vrfighter.runtime.app.commands import CommandBus, ScriptScheduler, parse_script
+    from vrfighter.runtime.app.fighter import Fighter
 
     script = parse_script("1.0 right_punch\n2.5 left_kick\n3.0 character child\n4.0 toggle_follow\n"
                           "4.5 left_punch\n", "exp.txt")

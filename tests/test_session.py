@@ -39,7 +39,7 @@ LIMB = {"right_punch": "right_hand", "left_punch": "left_hand", "right_kick": "r
 
 
 def run_session(tmp_path, mocap_dir, name, **kw):
-    from vrfighter.runtime.session import Session, SessionOptions
+    from vrfighter.runtime.app.session import Session, SessionOptions
     options = SessionOptions(rig="laptop", sim=True, headless=True, data_dir=str(mocap_dir),
                              log_path=str(tmp_path / f"{name}.jsonl"), console=False, devices=False, **kw)
     return Session(options).run()
@@ -47,8 +47,8 @@ def run_session(tmp_path, mocap_dir, name, **kw):
 
 @pytest.fixture(scope="module")
 def session(tmp_path_factory, mocap_dir):
-    from vrfighter.runtime.report import write_report
-    from vrfighter.runtime.sessionlog import read_log
+    from vrfighter.runtime.app.report import write_report
+    from vrfighter.runtime.app.sessionlog import read_log
     tmp = tmp_path_factory.mktemp("session")
     result = run_session(tmp, mocap_dir, "main", script_text=SCRIPT, duration_s=20.0, character="man",
                          hide=("7.0:8.0",))
@@ -124,7 +124,7 @@ def test_log_header_and_report(session):
 
 
 def test_a_dodge_in_fixed_mode_is_a_miss(tmp_path, mocap_dir):
-    from vrfighter.runtime.sessionlog import read_log
+    from vrfighter.runtime.app.sessionlog import read_log
     from vrfighter.sim.head_motion import Dodge, ScriptedDodge, StandingSway
     rest = (0.0, 1.10, 0.6)      # the laptop rig's head rest position
     motion = ScriptedDodge((Dodge("left", 4.03, distance_m=0.4, rise_s=0.2, hold_s=2.0),), cycle_s=None,
@@ -168,9 +168,9 @@ def _spawn(tmp_path, mocap_dir, log, *extra):
 
 
 def test_kill_9_leaves_the_log_readable_up_to_the_last_second(tmp_path, mocap_dir):
-    from vrfighter.runtime.sessionlog import read_log
+    from vrfighter.runtime.app.sessionlog import read_log
     log = tmp_path / "killed.jsonl"
-    proc = _spawn(tmp_path, mocap_dir, log, "--commands", str(REPO / "runtime/scripts/demo.txt"))
+    proc = _spawn(tmp_path, mocap_dir, log, "--commands", str(REPO / "runtime/app/scripts/demo.txt"))
     try:
         _wait_for_rows(log, 3.0)
         proc.send_signal(signal.SIGKILL)
@@ -189,7 +189,7 @@ def test_kill_9_leaves_the_log_readable_up_to_the_last_second(tmp_path, mocap_di
 
 
 def test_sigterm_and_quit_shut_down_cleanly(tmp_path, mocap_dir):
-    from vrfighter.runtime.sessionlog import read_log
+    from vrfighter.runtime.app.sessionlog import read_log
     log = tmp_path / "term.jsonl"
     proc = _spawn(tmp_path, mocap_dir, log)
     try:
@@ -224,8 +224,8 @@ def test_sigterm_and_quit_shut_down_cleanly(tmp_path, mocap_dir):
 
 
 def test_bad_script_and_rig_are_clear_errors(tmp_path, mocap_dir):
-    from vrfighter.runtime.commands import ScriptError
-    from vrfighter.runtime.session import SessionError
+    from vrfighter.runtime.app.commands import ScriptError
+    from vrfighter.runtime.app.session import SessionError
     with pytest.raises(ScriptError, match="<script>:2"):
         run_session(tmp_path, mocap_dir, "bad", script_text="1.0 right_punch\n2.0 uppercut\n")
     with pytest.raises(SessionError, match="rig"):
@@ -233,15 +233,15 @@ def test_bad_script_and_rig_are_clear_errors(tmp_path, mocap_dir):
 
 
 def _bad_rig(tmp_path, mocap_dir):
-    from vrfighter.runtime.session import Session, SessionOptions
+    from vrfighter.runtime.app.session import Session, SessionOptions
     return Session(SessionOptions(rig=str(tmp_path / "missing.toml"), sim=True, headless=True,
                                   data_dir=str(mocap_dir), console=False, devices=False)).run()
 
 
 def test_follow_animator_places_the_body_in_the_room():
     """The stage placement: the fighter's root is base ∘ A, and base_for inverts compose."""
-    from vrfighter.runtime.animator import base_for, compose
-    from vrfighter.runtime.fighter import RootPose
+    from vrfighter.runtime.app.animator import base_for, compose
+    from vrfighter.runtime.app.fighter import RootPose
     root = RootPose((0.3, 0.0, -1.2), 0.7)
     for origin, facing in [((0.0, 0.0), (0.0, 1.0)), ((0.2, -0.4), (np.sin(-1.1), np.cos(-1.1)))]:
         base = base_for(root, origin, facing)
@@ -254,8 +254,8 @@ def test_trigger_markers_go_out_for_the_strike_events(tmp_path, mocap_dir):
     """A serial trigger (pyserial's loop:// port) in the rig file: the strike's command, its
     motion start, its hit and a supervisor mark each send their byte, logged in the frame rows
     at the time they happened."""
-    from vrfighter.runtime.session import Session, SessionOptions
-    from vrfighter.runtime.sessionlog import read_log
+    from vrfighter.runtime.app.session import Session, SessionOptions
+    from vrfighter.runtime.app.sessionlog import read_log
     rig = tmp_path / "laptop-trigger.toml"
     rig.write_text((REPO / "calibration/rigs/laptop.toml").read_text()
                    + '\n[devices.trigger]\nenabled = true\nport = "loop://"\nbaudrate = 115200\n')
@@ -284,8 +284,8 @@ def test_wall_mode_starts_the_controller_and_takes_only_its_datagrams(tmp_path, 
     from vrfighter.sim.head_motion import StandingSway
     from vrfighter.sim.sender import UdpSender
     from vrfighter.sim.tracker import SimTracker, run_stream, stream_items
-    from vrfighter.runtime.session import Session, SessionOptions
-    from vrfighter.runtime.sessionlog import read_log
+    from vrfighter.runtime.app.session import Session, SessionOptions
+    from vrfighter.runtime.app.sessionlog import read_log
 
     state = ControllerState(tracking=False)
     changes = []

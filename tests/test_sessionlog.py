@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from vrfighter.calibration.library import CHARACTERS_FILE
-from vrfighter.runtime.sessionlog import (EVENTS, SessionLog, SessionLogError, file_sha256, make_header,
+from vrfighter.runtime.app.sessionlog import (EVENTS, SessionLog, SessionLogError, file_sha256, make_header,
                                 read_log)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -136,7 +136,7 @@ def test_threads_write_whole_lines(tmp_path):
 
 CHILD = textwrap.dedent("""
     import sys, time
-    from vrfighter.runtime.sessionlog import SessionLog, make_header
+    from vrfighter.runtime.app.sessionlog import SessionLog, make_header
     slog = SessionLog(sys.argv[1], make_header(), sync_interval_s=0.5)
     i = 0
     while True:

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from vrfighter.drivers.dtrack import parse, rot_matrix
-from vrfighter.runtime import cmd_sim
+from vrfighter.runtime import cli
+from vrfighter.runtime.cli import cmd_sim  # build_config, unit-tested below
 from vrfighter.sim.constellation import MarkerModel, Occlusion, parse_occlusion
 from vrfighter.sim.head_motion import RandomWalk, ScriptedDodge, StandingSway
 from vrfighter.sim.room import TrackerToRoom
@@ -227,9 +228,7 @@ def test_stream_and_replay_items():
 
 
 def run_cli(argv):
-    parser = argparse.ArgumentParser(prog="vrfighter")
-    cmd_sim.register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
+    args = cli.build_parser().parse_args(argv)
     return args.func(args)
 
 

@@ -8,7 +8,6 @@ is recomputed here and compared with what arrived.
 
 from __future__ import annotations
 
-import argparse
 import base64
 import json
 import os
@@ -29,7 +28,7 @@ from vrfighter.drivers.dtrack import parse
 from vrfighter.drivers.dtrack_command import DTrackCommand
 from vrfighter.drivers.receiver import Receiver
 from vrfighter.drivers.recording import RecordingWriter
-from vrfighter.runtime import cmd_sim
+from vrfighter.runtime import cli
 from vrfighter.sim.command_server import CommandServer, ControllerState
 from vrfighter.sim.constellation import MarkerModel
 from vrfighter.sim.head_motion import StandingSway, motion_from_name, read_head_csv
@@ -79,22 +78,12 @@ def check_timing(ok: bool, detail: str) -> None:
 
 
 def sim_cli() -> list[str]:
-    """The `vrfighter sim-tracker` command line (directly, or through the module's own parser
-    until the subcommand is registered in runtime.cli)."""
-    from vrfighter.runtime import cli
-    sub = next(a for a in cli.build_parser()._actions if a.dest == "command")
-    if "sim-tracker" in sub.choices:
-        return [sys.executable, "-m", "vrfighter", "sim-tracker"]
-    harness = ("import argparse, sys; from runtime import cmd_sim; "
-               "p = argparse.ArgumentParser(prog='vrfighter'); cmd_sim.register(p.add_subparsers()); "
-               "a = p.parse_args(sys.argv[1:]); sys.exit(a.func(a))")
-    return [sys.executable, "-c", harness, "sim-tracker"]
+    """The `vrfighter sim-tracker` command line, as a child process's argv."""
+    return [sys.executable, "-m", "vrfighter", "sim-tracker"]
 
 
 def run_cli_in_process(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="vrfighter")
-    cmd_sim.register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["sim-tracker", *argv])
+    args = cli.build_parser().parse_args(["sim-tracker", *argv])
     return args.func(args)
 
 

@@ -32,12 +32,8 @@ import moderngl
 import numpy as np
 
 from . import shaders
+from .modes import DISPLAY_ONLY_MODES, MODES
 from .views import StereoViews
-
-MODES = ("quad", "frame-sequential", "side-by-side", "side-by-side-half", "top-bottom",
-         "top-bottom-half", "anaglyph", "mono")
-#: Modes that need a display (a window, vsync, the GPU's stereo buffers); a still cannot show them.
-DISPLAY_ONLY_MODES = ("quad", "frame-sequential")
 
 GL_BACK = 0x0405
 GL_BACK_LEFT = 0x0402

@@ -8,17 +8,11 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
 
-from vrfighter.motion.bodymap import find_body_map, load_body_map_override
-from vrfighter.motion.errors import BodyMapError, MotionFormatError
-from vrfighter.motion.fk import forward_kinematics
-from vrfighter.motion.io import load_motion, motion_format
-from vrfighter.motion.morphology import measure
-
-
-def register(sub) -> None:
-    """Add ``motion info`` and ``motion export`` to the subcommand parser ``sub``."""
+def register(sub, members=()) -> None:
+    """Add ``motion info``, ``motion export`` and ``motion retarget`` to the subcommand parser
+    ``sub``, then call each of ``members`` (``register(motion_subparsers)`` of another module, e.g.
+    ``motion strike``) on the group's sub-parsers."""
     parser = sub.add_parser("motion", help="inspect or export a BVH / ASF-AMC file")
     msub = parser.add_subparsers(dest="motion_command", metavar="ACTION")
     msub.required = True
@@ -46,8 +40,8 @@ def register(sub) -> None:
     retarget.add_argument("--json", action="store_true", help="print the result summary as JSON")
     retarget.set_defaults(func=run_retarget)
 
-    from .cmd_strike import register_strike  # `motion strike`: retrieval + adaptation of one strike
-    register_strike(msub)
+    for add in members:
+        add(msub)
 
 
 def _common(parser) -> None:
@@ -60,11 +54,18 @@ def _common(parser) -> None:
 
 
 def _load(args):
+    from vrfighter.motion.io import load_motion
+
     return load_motion(args.file, asf=args.asf, scale_to_m=args.scale)
 
 
 def describe(motion, path: str, body_map_override: str | None = None) -> dict:
     """Everything ``motion info`` reports, as a JSON-ready dict (lengths in metres)."""
+    from vrfighter.motion.bodymap import find_body_map, load_body_map_override
+    from vrfighter.motion.errors import BodyMapError
+    from vrfighter.motion.io import motion_format
+    from vrfighter.motion.morphology import measure
+
     skeleton = motion.skeleton
     result = {
         "file": path,
@@ -124,6 +125,8 @@ def _print_info(info: dict, out) -> None:
 
 def run_info(args) -> int:
     """``vrfighter motion info``: exit 0, or 2 when the file cannot be read."""
+    from vrfighter.motion.errors import BodyMapError, MotionFormatError
+
     try:
         motion = _load(args)
         info = describe(motion, args.file, args.body_map)
@@ -144,6 +147,10 @@ def export_csv(motion, out, units: str = "m") -> None:
     Joint names are as written in the file (End Sites as ``<parent>_end``); positions in metres
     (``units="m"``) or the file's native unit (``"native"``); time in seconds from frame 0.
     """
+    import numpy as np
+
+    from vrfighter.motion.fk import forward_kinematics
+
     positions, _ = forward_kinematics(motion, metres=(units == "m"))
     names = motion.skeleton.names
     header = ["frame", "time"] + [f"{n}_{axis}" for n in names for axis in "xyz"]
@@ -160,6 +167,7 @@ def character_skeleton(name: str, library: str | None = None):
     topology with that actor's segment lengths). Raises CharacterError / MotionFormatError."""
     from vrfighter.calibration.library import CHARACTERS_FILE
     from vrfighter.motion.characters import build_skeleton, character_from_skeleton, find_character, load_characters
+    from vrfighter.motion.io import load_motion
 
     if Path(name).suffix.lower() in (".bvh", ".amc", ".asf") and Path(name).exists():
         actor = load_motion(name)
@@ -171,6 +179,7 @@ def run_retarget(args) -> int:
     """``vrfighter motion retarget``: exit 0, or 2 for unreadable input or an unknown character."""
     from vrfighter.motion.bvh import write_bvh
     from vrfighter.motion.characters import CharacterError
+    from vrfighter.motion.errors import BodyMapError, MotionFormatError
     from vrfighter.motion.mirep import layout_of
     from vrfighter.motion.retarget import retarget
 
@@ -197,6 +206,8 @@ def run_retarget(args) -> int:
 
 def run_export(args) -> int:
     """``vrfighter motion export``: exit 0, or 2 when the file cannot be read or written."""
+    from vrfighter.motion.errors import MotionFormatError
+
     try:
         motion = _load(args)
     except (MotionFormatError, OSError) as err:

@@ -202,8 +202,8 @@ class Session:
         from vrfighter.motion.retrieval import Retriever
         from vrfighter.rig.rigfile import RigFileError, load_rig, resolve_rig_path
 
-        from .cmd_db import default_cache_path
-        from .datadir import DataDirError, resolve_data_dir
+        from vrfighter.runtime.data.cache import default_cache_path
+        from vrfighter.runtime.data.datadir import DataDirError, resolve_data_dir
 
         o = self.options
         try:
@@ -454,7 +454,7 @@ class Session:
         self.trigger = None
         if o.devices:
             try:
-                from .cmd_devices import absent_line, open_optional_devices
+                from .devices import absent_line, open_optional_devices
                 devices = open_optional_devices(self.rig)
                 restore.append(devices.close)
                 self.devices = devices
@@ -474,28 +474,28 @@ class Session:
         if not o.render:
             self.render_info = "none (--no-render)"
             return None, None
-        from .render.live import LiveRenderer
+        from vrfighter.runtime.render.live import LiveRenderer
         stereo = o.stereo or self.rig.display.stereo
         view = o.view or ("operator" if o.sim and not o.headless else "wall")
         colours = {n: tuple(c.colour) for n, c in self.characters.items()}
         try:
             if o.headless:
-                from .render.context import create_headless_context
-                from .render.presenters import DISPLAY_ONLY_MODES
+                from vrfighter.runtime.render.context import create_headless_context
+                from vrfighter.runtime.render.presenters import DISPLAY_ONLY_MODES
                 if stereo in DISPLAY_ONLY_MODES:
                     errors.append(f"stereo {stereo!r} needs a display; headless renders mono")
                     stereo = "mono"
                 ctx = create_headless_context()
                 eye = None
                 if view == "wall":
-                    from .render.live import headless_eye_size
+                    from vrfighter.runtime.render.live import headless_eye_size
                     eye = headless_eye_size(self.rig.screens[0], o.eye_width_px)
                 renderer = LiveRenderer(ctx, self.rig.screens, stereo=stereo, view=view, eye_size=eye,
                                         colours=colours, ipd=self.rig.glasses.ipd_m,
                                         swap_eyes=self.rig.display.swap_eyes)
                 self.render_info = f"offscreen ({stereo}, {view} view, {renderer.target.size[0]}x{renderer.target.size[1]})"
                 return renderer, None
-            from .render.context import open_display
+            from vrfighter.runtime.render.context import open_display
             screen = self.rig.screens[0]
             size = (1280, 720) if view == "operator" else tuple(int(v) for v in screen.pixels)
             emitter = getattr(self.devices, "emitter", None)
@@ -518,8 +518,8 @@ class Session:
     # ------------------------------------------------------------------------------ frame loop
     def _loop(self, slog: SessionLog, renderer, window, errors: list[str]) -> SessionResult:
         from .console import StatusBoard
-        from .render.hud import HudState
-        from .render.live import eyes_or_rest
+        from vrfighter.runtime.render.hud import HudState
+        from vrfighter.runtime.render.live import eyes_or_rest
         from .search_worker import SearchJob
 
         o = self.options
@@ -770,7 +770,7 @@ class Session:
             pass
 
     def _window_events(self, window, renderer) -> None:
-        from .render.window import CloseEvent, KeyEvent
+        from vrfighter.runtime.render.window import CloseEvent, KeyEvent
         for ev in window.poll_events():
             if isinstance(ev, CloseEvent):
                 self.stop("window closed")

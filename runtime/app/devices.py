@@ -1,24 +1,17 @@
-"""`vrfighter devices [--json] [--rig FILE]`: the optional rig devices that are plugged in.
+"""The rig's optional devices: which the rig file configures, which are present, opening them.
 
-Lists shutter-glasses emitters (NVIDIA 3D Vision, USB 0955:0007), HID devices (supervisor
-keypads and keyboards) and serial ports (event triggers), each with the rig-file fields that
-would use it. With ``--rig FILE`` it also says whether the devices that rig file configures are
-present. Nothing is opened or changed (opening a serial port may reset a trigger box).
-
-For the runtime: :func:`open_optional_devices` opens whatever the rig file configures and is
-present, and returns the others as absent with a one-line reason; :func:`absent_line` is the
-single line the rig prints about them. The rig-file tables read are ``[devices.emitter]``,
+Shutter-glasses emitters (NVIDIA 3D Vision, USB 0955:0007), HID devices (supervisor keypads and
+keyboards) and serial ports (event triggers). :func:`open_optional_devices` opens whatever the rig
+file configures and is present, and returns the others as absent with a one-line reason;
+:func:`absent_line` is the single line the rig prints about them; :func:`collect` lists what is
+plugged in (``vrfighter devices``). The rig-file tables read are ``[devices.emitter]``,
 ``[devices.keypad]`` and ``[devices.trigger]`` (also accepted at the top level), each with
-``enabled? true``; see the driver modules for their fields. In ``--json`` output each device's
-``rig`` is the rig-file fragment that would use it.
+``enabled? true``; see the driver modules for their fields.
 """
 
 from __future__ import annotations
 
-import json
-import sys
-import tomllib
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Mapping
 
 from vrfighter.drivers import emitter as emitter_driver
@@ -26,15 +19,6 @@ from vrfighter.drivers import keypad as keypad_driver
 from vrfighter.drivers import trigger as trigger_driver
 
 DEVICE_KINDS = ("emitter", "keypad", "trigger")
-
-
-def register(sub) -> None:
-    """Add ``devices`` to the subcommand parser ``sub``."""
-    parser = sub.add_parser("devices", help="emitters, HID keypads and serial ports found, and the "
-                                            "rig-file fields that would use them")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--rig", metavar="FILE", help="also check the devices this rig file configures")
-    parser.set_defaults(func=run)
 
 
 @dataclass
@@ -172,8 +156,6 @@ def _emitter_kwargs(table: Mapping) -> dict:
             "swap_eyes": bool(table.get("swap_eyes", False))}
 
 
-# ---- the listing ------------------------------------------------------------------------------
-
 def collect(usb_backend=None) -> dict:
     """Everything ``devices`` reports, as a JSON-ready dict; a missing library is an entry in
     ``errors``, not an exception."""
@@ -207,72 +189,3 @@ def collect(usb_backend=None) -> dict:
     except Exception as err:
         report["errors"]["serial"] = f"cannot list serial ports: {err}"
     return report
-
-
-def _toml_line(fragment: Mapping) -> str:
-    """``{"devices": {"emitter": {...}}}`` as one line ``[devices.emitter] key = value, ...``."""
-    (name, fields), = fragment["devices"].items()
-    parts = []
-    for key, value in fields.items():
-        literal = value if isinstance(value, str) and value.startswith("0x") else json.dumps(value)
-        parts.append(f"{key} = {literal}")
-    return f"[devices.{name}] " + ", ".join(parts)
-
-
-def read_rig(path: str) -> Mapping:
-    """The rig file at ``path`` parsed as TOML; :class:`ValueError` naming the file on errors."""
-    try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
-    except OSError as err:
-        raise ValueError(f"{path}: {err.strerror or err}") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ValueError(f"{path}: {err}") from None
-
-
-def run(args) -> int:
-    """Print the listing (and the rig file's device check); 0, or 2 for an unreadable rig file."""
-    report = collect()
-    if getattr(args, "rig", None):
-        try:
-            rig = read_rig(args.rig)
-        except ValueError as err:
-            print(f"error: {err}", file=sys.stderr)
-            return 2
-        report["rig_file"] = args.rig
-        report["configured"] = [asdict(s) for s in probe_devices(rig)]
-    if args.json:
-        json.dump(report, sys.stdout, indent=2)
-        sys.stdout.write("\n")
-        return 0
-    print(f"Shutter-glasses emitters (NVIDIA 3D Vision, USB "
-          f"{emitter_driver.VENDOR_ID:04x}:{emitter_driver.PRODUCT_ID:04x}):")
-    _section(report, "emitters", lambda e: f"bus {e['bus']} address {e['address']}: {e['state']}")
-    print("HID devices (supervisor keypad):")
-    _section(report, "hid", lambda h: (
-        f"{h['vendor_id']:04x}:{h['product_id']:04x} "
-        f"{' '.join(x for x in (h['manufacturer'], h['product']) if x) or '(unnamed)'}"
-        f"{' [keyboard]' if h['keyboard'] else ''}  path {h['path']}"),
-        alternative="rig_by_path")
-    print("Serial ports (event trigger; loop:// and socket://HOST:PORT also work):")
-    _section(report, "serial", lambda s: f"{s['port']}  {s['description']}")
-    if "configured" in report:
-        print(f"Devices configured in {report['rig_file']}:")
-        for status in report["configured"]:
-            print(f"  {status['kind']:<8} {'found ' if status['found'] else 'absent'}  {status['reason']}")
-    return 0
-
-
-def _section(report: dict, key: str, describe, alternative: str | None = None) -> None:
-    if key in report["errors"]:
-        print(f"  {report['errors'][key]}")
-    if not report[key]:
-        if key not in report["errors"]:
-            print("  none found")
-        return
-    for entry in report[key]:
-        print(f"  {describe(entry)}")
-        line = f"    rig file: {_toml_line(entry['rig'])}"
-        if alternative:
-            line += f"  (or {_toml_line(entry[alternative])})"
-        print(line)

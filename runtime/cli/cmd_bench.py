@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
+import importlib
 import json
 import sys
 
-from vrfighter.bench import (bench_adaptation, bench_db, bench_devices, bench_dtrack, bench_io, bench_mirep, bench_render,
-                   bench_retrieval, bench_rig, bench_runtime)
-
-from .datadir import DataDirError, resolve_data_dir
-
-SUITES = (bench_io, bench_mirep, bench_db, bench_retrieval, bench_adaptation, bench_dtrack, bench_rig, bench_render,
-          bench_devices, bench_runtime)
+SUITES = ("bench_startup", "bench_io", "bench_mirep", "bench_db", "bench_retrieval", "bench_adaptation", "bench_dtrack",
+          "bench_rig", "bench_render", "bench_devices", "bench_runtime")
+"""The modules of :mod:`vrfighter.bench`, in the order they run (imported when ``bench`` runs)."""
 
 
 def register(sub) -> None:
@@ -20,17 +17,23 @@ def register(sub) -> None:
     parser.add_argument("--json", action="store_true",
                         help="one JSON object: figure name -> number, plus 'units'")
     parser.add_argument("--quick", action="store_true", help="fewer repeats (noisier)")
+    parser.add_argument("--only", action="append", metavar="SUITE", choices=[n[len("bench_"):] for n in SUITES],
+                        help="run only this suite (repeatable): " + ", ".join(n[len("bench_"):] for n in SUITES))
     parser.set_defaults(func=run)
 
 
 def run(args) -> int:
-    """Run every suite on the resolved data directory; exit 0, or 2 without data."""
+    """Run every suite (or the ``--only`` ones) on the resolved data directory; exit 0, or 2 without data."""
+    from vrfighter.runtime.data.datadir import DataDirError, resolve_data_dir
+
     try:
         data = resolve_data_dir(getattr(args, "data", None))
     except DataDirError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    figures = [fig for suite in SUITES for fig in suite.run(data.path, quick=args.quick)]
+    names = [n for n in SUITES if not args.only or n[len("bench_"):] in args.only]
+    suites = [importlib.import_module(f"vrfighter.bench.{n}") for n in names]
+    figures = [fig for suite in suites for fig in suite.run(data.path, quick=args.quick)]
     if args.json:
         out = {f.name: (round(f.value, 3) if f.value is not None else None) for f in figures}
         out["units"] = {f.name: f.unit for f in figures}

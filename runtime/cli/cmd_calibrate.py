@@ -1,4 +1,4 @@
-"""`vrfighter calibrate room|glasses|screens` and `vrfighter rig check|list|show`.
+"""`vrfighter calibrate room|glasses|screens`: measure the rig and write its rig file.
 
 Calibration measures a lab's rig and writes the rig file (atomically, previous file kept as
 ``<file>.bak``); a result whose residuals exceed the thresholds is refused unless ``--force``.
@@ -12,33 +12,16 @@ Measurements come from a recording (``vrfighter tracker record``), live from the
   main wall (``--keep-frame``: in the frame of the rig's current layout).
 - ``calibrate screens``: each screen's corners from a pointer held still on lower-left,
   lower-right, upper-right and upper-left in turn (``--pointer``), or from ``--corners FILE``.
-- ``rig check FILE``: validate a rig file (every problem with its field), print a summary.
 
-Exit codes: 0 done, 1 refused (residuals over the thresholds) or invalid rig file, 2 bad input.
+Exit codes: 0 done, 1 refused (residuals over the thresholds), 2 bad input (an invalid rig file too).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
 from pathlib import Path
-
-import numpy as np
-
-from vrfighter.calibration import glasses as glasses_cal
-from vrfighter.calibration import room as room_cal
-from vrfighter.calibration import screens as screens_cal
-from vrfighter.calibration.errors import CalibrationError
-from vrfighter.calibration.measure import (body_poses, marker_cloud, marker_frames, parse_pointer, pointer_track,
-                                 still_periods)
-from vrfighter.calibration.procedures import (Refused, apply_glasses, apply_room, apply_screens, read_corners,
-                                    read_points, room_from_markers, room_from_points, room_from_pointer,
-                                    screens_from_corners, screens_from_pointer, write_rig)
-from vrfighter.rig.projection import eye_distance
-from vrfighter.rig.rigfile import (DEVICE_FIELDS, Rig, RigFileError, dump_rig, load_rig, resolve_rig_path, shipped_dir,
-                         shipped_rigs)
 
 
 class UsageError(Exception):
@@ -49,7 +32,7 @@ class UsageError(Exception):
 # parsers
 
 def register(sub) -> None:
-    """Add ``calibrate`` and ``rig`` to the subcommand parser ``sub``."""
+    """Add ``calibrate room|glasses|screens`` to the subcommand parser ``sub``."""
     cal = sub.add_parser("calibrate", help="measure the rig: room registration, glasses layout, screen corners",
                          description=__doc__.split("\n\n", 1)[1])
     csub = cal.add_subparsers(dest="calibrate_command", metavar="WHAT")
@@ -63,8 +46,8 @@ def register(sub) -> None:
     how.add_argument("--markers", action="store_true", help="markers lie on all the points at once")
     how.add_argument("--pointer", metavar="SPEC", help="a pointer held on each point in turn: tool:ID, "
                      "body:ID, flystick:ID or marker")
-    room.add_argument("--max-residual-mm", type=float, default=room_cal.MAX_RESIDUAL_MM,
-                      help="refuse when a point's residual exceeds this")
+    room.add_argument("--max-residual-mm", type=float, metavar="MM",
+                      help="refuse when a point's residual exceeds this (default: the procedure's threshold)")
     room.set_defaults(func=run_room)
 
     gl = csub.add_parser("glasses", help="the glasses' marker layout from frames of them held still")
@@ -72,8 +55,9 @@ def register(sub) -> None:
     gl.add_argument("--count", type=int, metavar="N", help="markers on the glasses (default: as in the rig)")
     gl.add_argument("--keep-frame", action="store_true",
                     help="express the layout in the frame of the rig's current layout (keeps eye_centre_mm valid)")
-    gl.add_argument("--max-rigidity-mm", type=float, default=glasses_cal.MAX_RIGIDITY_MM,
-                    help="refuse when a marker scatters more than this (RMS) after alignment")
+    gl.add_argument("--max-rigidity-mm", type=float, metavar="MM",
+                    help="refuse when a marker scatters more than this (RMS) after alignment "
+                         "(default: the procedure's threshold)")
     gl.set_defaults(func=run_glasses)
 
     sc = csub.add_parser("screens", help="screen corners touched with a tracked pointer")
@@ -84,24 +68,10 @@ def register(sub) -> None:
                      "corners_room_m (lower-left, lower-right, upper-right, upper-left)")
     sc.add_argument("--screen", action="append", metavar="NAME",
                     help="screen(s) touched, in order (default: every screen of the rig)")
-    sc.add_argument("--max-planarity-mm", type=float, default=screens_cal.MAX_PLANARITY_MM)
-    sc.add_argument("--max-angle-deg", type=float, default=screens_cal.MAX_ANGLE_DEG)
-    sc.add_argument("--max-corner-mm", type=float, default=screens_cal.MAX_CORNER_MM)
+    sc.add_argument("--max-planarity-mm", type=float, metavar="MM", help="default: the procedure's threshold")
+    sc.add_argument("--max-angle-deg", type=float, metavar="DEG", help="default: the procedure's threshold")
+    sc.add_argument("--max-corner-mm", type=float, metavar="MM", help="default: the procedure's threshold")
     sc.set_defaults(func=run_screens)
-
-    rig = sub.add_parser("rig", help="check, list or show rig files")
-    rsub = rig.add_subparsers(dest="rig_command", metavar="ACTION")
-    rsub.required = True
-    check = rsub.add_parser("check", help="validate a rig file; every problem names its field")
-    check.add_argument("file", metavar="FILE", help="a rig file, or a shipped rig's name")
-    check.add_argument("--json", action="store_true", help="print one JSON object")
-    check.set_defaults(func=run_check)
-    lst = rsub.add_parser("list", help="the shipped rig files")
-    lst.add_argument("--json", action="store_true")
-    lst.set_defaults(func=run_list)
-    show = rsub.add_parser("show", help="print a rig file as the program reads it (normalised TOML)")
-    show.add_argument("file", metavar="FILE", help="a rig file, or a shipped rig's name")
-    show.set_defaults(func=run_show)
 
 
 def _common(p) -> None:
@@ -125,7 +95,10 @@ def _common(p) -> None:
 # ---------------------------------------------------------------------------------------------
 # helpers
 
-def _load(args) -> tuple[Rig, Path | None]:
+def _load(args):
+    """``(Rig, output path or None)`` of ``--rig`` and ``--out``."""
+    from vrfighter.rig.rigfile import load_rig, resolve_rig_path, shipped_dir
+
     rig = load_rig(args.rig)
     path = resolve_rig_path(args.rig)
     out = Path(args.out) if args.out else None
@@ -136,7 +109,7 @@ def _load(args) -> tuple[Rig, Path | None]:
     return rig, out
 
 
-def _frames(args, rig: Rig) -> tuple[list, list]:
+def _frames(args, rig) -> tuple[list, list]:
     """``(frames, times)`` from --recording or --live."""
     if args.recording and args.live:
         raise UsageError("give --recording or --live, not both")
@@ -154,7 +127,7 @@ def _frames(args, rig: Rig) -> tuple[list, list]:
     raise UsageError("no measurements: give --recording REC or --live")
 
 
-def _receive(rig: Rig, seconds: float) -> tuple[list, list]:
+def _receive(rig, seconds: float) -> tuple[list, list]:
     from vrfighter.drivers.receiver import Receiver
     t = rig.tracker
     frames, times = [], []
@@ -176,6 +149,8 @@ def _receive(rig: Rig, seconds: float) -> tuple[list, list]:
 
 
 def _pointer(args):
+    from vrfighter.calibration.measure import parse_pointer
+
     tip = None
     if args.tip_mm:
         try:
@@ -185,8 +160,11 @@ def _pointer(args):
     return parse_pointer(args.pointer, tip)
 
 
-def _periods(args, rig: Rig, labels: list[str]):
+def _periods(args, rig, labels: list[str]):
     """Still periods of the pointer: from the recording, or live with a prompt per label."""
+    from vrfighter.calibration.errors import CalibrationError
+    from vrfighter.calibration.measure import pointer_track, still_periods
+
     pointer = _pointer(args)
     if args.live:
         periods = []
@@ -207,8 +185,10 @@ def _periods(args, rig: Rig, labels: list[str]):
     return still_periods(t, p, args.still_mm, args.still_s)
 
 
-def _finish(args, what: str, new_rig: Rig, out: Path | None, problems: list[str], report: dict,
+def _finish(args, what: str, new_rig, out: Path | None, problems: list[str], report: dict,
             lines: list[str]) -> int:
+    from vrfighter.calibration.procedures import Refused, write_rig
+
     report.update(problems=problems, forced=bool(problems and args.force), written=None, backup=None)
     status = 0
     if args.dry_run:
@@ -234,6 +214,8 @@ def _finish(args, what: str, new_rig: Rig, out: Path | None, problems: list[str]
 
 
 def _json_default(o):
+    import numpy as np
+
     if isinstance(o, np.ndarray):
         return o.tolist()
     if isinstance(o, (np.floating, np.integer)):
@@ -243,16 +225,21 @@ def _json_default(o):
 
 def _guard(fn):
     def run(args) -> int:
+        from vrfighter.calibration.errors import CalibrationError
+        from vrfighter.rig.rigfile import RigFileError
+
         try:
             return fn(args)
-        except (UsageError, CalibrationError) as err:
-            print(f"error: {err}", file=sys.stderr)
-            return 2
-        except RigFileError as err:
+        except (UsageError, CalibrationError, RigFileError) as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
     run.__doc__ = fn.__doc__
     return run
+
+
+def _or(value, default):
+    """``value`` unless the option was not given (``None``)."""
+    return default if value is None else value
 
 
 # ---------------------------------------------------------------------------------------------
@@ -261,6 +248,11 @@ def _guard(fn):
 @_guard
 def run_room(args) -> int:
     """``calibrate room``."""
+    from vrfighter.calibration import room as room_cal
+    from vrfighter.calibration.measure import marker_cloud
+    from vrfighter.calibration.procedures import (apply_room, read_points, room_from_markers, room_from_pointer,
+                                                  room_from_points)
+
     rig, out = _load(args)
     points = read_points(args.points)
     extra: dict = {}
@@ -276,7 +268,7 @@ def run_room(args) -> int:
         if args.recording or args.live:
             raise UsageError("with --recording/--live say how the points were marked: --markers or --pointer SPEC")
         result = room_from_points(points)
-    problems = result.problems(args.max_residual_mm)
+    problems = result.problems(_or(args.max_residual_mm, room_cal.MAX_RESIDUAL_MM))
     lines = [f"room registration from {len(result.points)} points: RMS {result.rms_mm:.2f} mm, "
              f"max {result.max_mm:.2f} mm; calibration mode {result.mode} (up axis {result.up_error_deg:.2f}° off)"]
     lines += [f"  {p.name:<24} residual {p.residual_mm:6.2f} mm" for p in result.points]
@@ -290,6 +282,10 @@ def run_room(args) -> int:
 @_guard
 def run_glasses(args) -> int:
     """``calibrate glasses``."""
+    from vrfighter.calibration import glasses as glasses_cal
+    from vrfighter.calibration.measure import body_poses, marker_frames
+    from vrfighter.calibration.procedures import apply_glasses
+
     rig, out = _load(args)
     frames, _ = _frames(args, rig)
     count = args.count or rig.glasses.count
@@ -298,7 +294,7 @@ def run_glasses(args) -> int:
         bodies=body_poses(frames, rig.tracker.glasses_body_id),
         keep_frame_mm=rig.glasses.markers_mm if args.keep_frame else None,
         tolerance_mm=rig.head.match_tolerance_mm)
-    problems = result.problems(args.max_rigidity_mm, count, rig.head.match_tolerance_mm)
+    problems = result.problems(_or(args.max_rigidity_mm, glasses_cal.MAX_RIGIDITY_MM), count, rig.head.match_tolerance_mm)
     lines = [f"glasses layout from {result.frames_used} of {result.frames_total} frames, "
              f"{len(result.markers_mm)} markers ({'frame of the current layout' if args.keep_frame else 'room axes, origin at the centroid'}):"]
     for p, rms, seen in zip(result.markers_mm, result.marker_rms_mm, result.seen):
@@ -314,6 +310,11 @@ def run_glasses(args) -> int:
 @_guard
 def run_screens(args) -> int:
     """``calibrate screens``."""
+    import numpy as np
+
+    from vrfighter.calibration import screens as screens_cal
+    from vrfighter.calibration.procedures import apply_screens, read_corners, screens_from_corners, screens_from_pointer
+
     rig, out = _load(args)
     if args.corners:
         results = screens_from_corners(rig, read_corners(args.corners))
@@ -324,154 +325,12 @@ def run_screens(args) -> int:
     problems, lines, report = [], [], {"what": "screens", "screens": {}}
     new_rig = apply_screens(rig, results)
     for name, r in results.items():
-        problems += [f"{name}: {p}" for p in r.problems(args.max_planarity_mm, args.max_angle_deg, args.max_corner_mm)]
+        problems += [f"{name}: {p}" for p in r.problems(_or(args.max_planarity_mm, screens_cal.MAX_PLANARITY_MM),
+                                                          _or(args.max_angle_deg, screens_cal.MAX_ANGLE_DEG),
+                                                          _or(args.max_corner_mm, screens_cal.MAX_CORNER_MM))]
         lines.append(f"screen {name!r}: {r.width_m:.4f} x {r.height_m:.4f} m; planarity "
                      f"{np.abs(r.planarity_mm).max():.2f} mm; angles off square "
                      + ", ".join(f"{a:+.2f}°" for a in r.angle_error_deg)
                      + "; corner residuals " + ", ".join(f"{c:.1f}" for c in r.corner_residuals_mm) + " mm")
         report["screens"][name] = r.to_json()
     return _finish(args, "screens", new_rig, out, problems, report, lines)
-
-
-# ---------------------------------------------------------------------------------------------
-# rig check | list | show
-
-def _device_problems(rig: Rig) -> list[str]:
-    """What the drivers themselves say about their tables (if they are installed)."""
-    out = []
-    try:
-        from vrfighter.drivers import keypad
-        for where, table in (("supervisor.keys", rig.supervisor.keys),
-                             ("devices.keypad.keys", rig.devices.keypad.options.get("keys"))):
-            if table:
-                try:
-                    keypad.parse_key_map(table, where)
-                except keypad.KeyMapError as err:
-                    out.append(str(err))
-    except ImportError:
-        pass
-    try:
-        from vrfighter.drivers import trigger
-        codes = rig.devices.trigger.options.get("codes")
-        if codes:
-            try:
-                trigger.parse_codes(codes, "devices.trigger.codes")
-            except trigger.TriggerError as err:
-                out.append(str(err))
-    except ImportError:
-        pass
-    try:
-        from vrfighter.drivers import emitter
-        hz = rig.devices.emitter.options.get("refresh_hz")
-        if rig.devices.emitter.enabled and hz is not None:
-            try:
-                emitter.check_refresh_hz(hz)
-            except ValueError as err:
-                out.append(f"devices.emitter.refresh_hz: {err}")
-    except ImportError:
-        pass
-    return out
-
-
-def summary(rig: Rig) -> dict:
-    """A JSON-able overview of a rig (what `rig check` prints)."""
-    rest = rig.head.rest_position_m
-    screens = []
-    for s in rig.screens:
-        screens.append({"name": s.name, "width_m": round(s.width_m, 6), "height_m": round(s.height_m, 6),
-                        "pixels": list(s.pixels), "presenter": rig.presenter_of(s), "output": s.output,
-                        "normal": np.round(s.normal, 6).tolist(),
-                        "rest_head_distance_m": round(eye_distance(s.lower_left, s.lower_right, s.upper_left, rest), 4)})
-    sig = rig.glasses.distance_signature_mm()
-    return {
-        "name": rig.name, "description": rig.description, "file": rig.source,
-        "tracker": {"port": rig.tracker.port, "multicast_group": rig.tracker.multicast_group,
-                    "calibration": rig.tracker.calibration, "glasses_body_id": rig.tracker.glasses_body_id,
-                    "allowed_hosts": list(rig.tracker.allowed_hosts)},
-        "glasses": {"markers": rig.glasses.count, "ipd_mm": rig.glasses.ipd_mm,
-                    "signature_gap_mm": round(float(np.diff(sig).min()), 3) if len(sig) > 1 else None},
-        "display": {"stereo": rig.display.stereo, "refresh_hz": rig.display.refresh_hz},
-        "screens": screens,
-        "devices": {name: getattr(rig.devices, name).enabled for name in DEVICE_FIELDS},
-    }
-
-
-def run_check(args) -> int:
-    """``rig check``: exit 0 when valid (warnings allowed), 1 when not."""
-    try:
-        rig = load_rig(args.file)
-    except RigFileError as err:
-        if args.json:
-            json.dump({"ok": False, "file": err.file, "line": err.line,
-                       "problems": [{"field": p.field, "reason": p.reason} for p in err.problems],
-                       "warnings": []}, sys.stdout, indent=2)
-            sys.stdout.write("\n")
-        else:
-            print(str(err), file=sys.stderr)
-        return 1
-    device = _device_problems(rig)
-    ok = not device
-    if args.json:
-        json.dump({"ok": ok, "file": rig.source, "line": None,
-                   "problems": [{"field": d.split(":", 1)[0], "reason": d.split(":", 1)[-1].strip()} for d in device],
-                   "warnings": list(rig.warnings), "summary": summary(rig)}, sys.stdout, indent=2)
-        sys.stdout.write("\n")
-        return 0 if ok else 1
-    s = summary(rig)
-    print(f"{rig.source}: {'ok' if ok else 'INVALID'} - rig {rig.name!r}")
-    t = s["tracker"]
-    print(f"  tracker: UDP {t['port']}" + (f" multicast {t['multicast_group']}" if t["multicast_group"] else "")
-          + f", {t['calibration']} calibration, glasses body {t['glasses_body_id']}")
-    g = s["glasses"]
-    print(f"  glasses: {g['markers']} markers (signature gap {g['signature_gap_mm']} mm), IPD {g['ipd_mm']:g} mm")
-    print(f"  display: {s['display']['stereo']} at {s['display']['refresh_hz']:g} Hz")
-    for sc in s["screens"]:
-        print(f"  screen {sc['name']!r}: {sc['width_m']:g} x {sc['height_m']:g} m, {sc['pixels'][0]}x{sc['pixels'][1]} px, "
-              f"{sc['presenter']} on output {sc['output']}, rest head {sc['rest_head_distance_m']:g} m in front")
-    enabled = [n for n, on in s["devices"].items() if on]
-    print(f"  devices: {', '.join(enabled) if enabled else 'none enabled'}")
-    for w in rig.warnings:
-        print(f"  warning: {w}")
-    for d in device:
-        print(f"  problem: {d}")
-    return 0 if ok else 1
-
-
-def run_list(args) -> int:
-    names = shipped_rigs()
-    if args.json:
-        out = {}
-        for n in names:
-            r = load_rig(n)
-            out[n] = {"file": r.source, "description": r.description}
-        json.dump(out, sys.stdout, indent=2)
-        sys.stdout.write("\n")
-        return 0
-    for n in names:
-        r = load_rig(n)
-        print(f"{n:<10} {r.description}")
-    return 0
-
-
-def run_show(args) -> int:
-    try:
-        rig = load_rig(args.file)
-    except RigFileError as err:
-        print(str(err), file=sys.stderr)
-        return 1
-    sys.stdout.write(dump_rig(rig, header=f"vrfighter rig file (normalised from {rig.source})"))
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Run ``calibrate ...`` or ``rig ...`` on their own (before they are wired into the CLI)."""
-    parser = argparse.ArgumentParser(prog="vrfighter")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    sub.required = True
-    register(sub)
-    args = parser.parse_args(argv)
-    return int(args.func(args) or 0)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

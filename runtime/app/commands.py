@@ -36,6 +36,8 @@ CHARACTER_COMMANDS = ("next_character", "previous_character", "select_character"
 COMMANDS = tuple(dict.fromkeys([c.value for c in Command] + ["character", "reset_position", "quit"]))
 """Every command the bus carries."""
 SOURCES = ("script", "terminal", "window", "keypad", "api")
+DEMO_SCRIPT = Path(__file__).with_name("scripts") / "demo.txt"
+"""The shipped demo command script (eight strikes and character switches over 20 s)."""
 
 
 class CommandError(ValueError):

@@ -22,9 +22,9 @@ import json
 import sys
 import time
 
-from vrfighter.drivers.dtrack import to_json_dict
-from vrfighter.drivers.receiver import DEFAULT_PORT, Receiver
-from vrfighter.drivers.recording import RecordingWriter
+DEFAULT_PORT = 5000
+"""DTrack's usual data port: :data:`vrfighter.drivers.receiver.DEFAULT_PORT` (a test checks they
+agree; the parser does not import the drivers)."""
 
 
 def register(subparsers) -> None:
@@ -82,7 +82,10 @@ def _common(parser) -> None:
                         help="send the stateful-firewall datagram to HOST:50107 (the controller)")
 
 
-def _open(args, **callbacks) -> Receiver:
+def _open(args, **callbacks):
+    """The :class:`vrfighter.drivers.receiver.Receiver` the options describe (not yet started)."""
+    from vrfighter.drivers.receiver import Receiver
+
     return Receiver(port=args.port, multicast_group=args.multicast, interface=args.interface,
                     allowed_sources=args.allow, lost_after=args.lost_after, firewall_to=args.firewall,
                     on_event=lambda e: print(f"tracker: {e.kind}: {e.detail}", file=sys.stderr, flush=True),
@@ -109,7 +112,7 @@ def _describe(received) -> list[str]:
     return lines
 
 
-def _summary(receiver: Receiver) -> str:
+def _summary(receiver) -> str:
     s = receiver.stats()
     return (f"tracker: {s.frames} frames, {s.superseded} superseded, {s.missing_frames} missing in "
             f"{s.gaps} gaps, {s.parse_errors} with errors, {s.rejected_sources} from other sources, "
@@ -118,6 +121,8 @@ def _summary(receiver: Receiver) -> str:
 
 def run_listen(args) -> int:
     """Print frames until ``--count`` is reached, ``--timeout`` passes silently, or Ctrl-C."""
+    from vrfighter.drivers.dtrack import to_json_dict
+
     try:
         receiver = _open(args)
     except (OSError, ValueError) as err:
@@ -149,6 +154,8 @@ def run_listen(args) -> int:
 
 def run_record(args) -> int:
     """Record until ``--count`` datagrams, ``--duration`` seconds, ``--timeout`` or Ctrl-C."""
+    from vrfighter.drivers.recording import RecordingWriter
+
     try:
         writer = RecordingWriter(args.out, port=args.port, multicast=args.multicast)
     except OSError as err:

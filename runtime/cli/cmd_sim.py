@@ -21,17 +21,13 @@ import time
 import tomllib
 from contextlib import ExitStack
 
-from scipy.spatial.transform import Rotation
-
-from vrfighter.drivers.recording import RecordingError, read_recording
-from vrfighter.sim.command_server import DEFAULT_COMMAND_PORT, CommandServer, ControllerState
-from vrfighter.sim.constellation import (ConstellationError, GlassesBody, MarkerModel, parse_marker_indices,
-                               parse_occlusion)
-from vrfighter.sim.head_motion import HEAD_CSV_COLUMNS, HeadTrackError, motion_from_name
-from vrfighter.sim.room import TrackerToRoom
-from vrfighter.sim.sender import DEFAULT_DATA_PORT, SendStats, UdpSender, is_multicast
-from vrfighter.sim.tracker import (MAX_RATE_HZ, SimConfig, SimFrame, SimTracker, replay_items, run_stream,
-                        seconds_of_day, stream_items)
+DEFAULT_DATA_PORT = 5000
+"""DTrack's usual data port: :data:`vrfighter.sim.sender.DEFAULT_DATA_PORT` (a test checks they agree;
+the parser does not import the simulator)."""
+DEFAULT_COMMAND_PORT = 50105
+"""DTrack2's remote-command port: :data:`vrfighter.sim.command_server.DEFAULT_COMMAND_PORT` (likewise)."""
+MAX_RATE_HZ = 300.0
+"""The simulator's highest rate: :data:`vrfighter.sim.tracker.MAX_RATE_HZ` (likewise)."""
 
 
 def register(sub) -> None:
@@ -111,8 +107,11 @@ def parse_command_port(text: str) -> int | None:
     return port
 
 
-def load_layout(path: str) -> GlassesBody:
-    """The glasses layout from a TOML file (``markers_mm``, optional ``body_id``)."""
+def load_layout(path: str):
+    """The glasses layout (a :class:`vrfighter.sim.constellation.GlassesBody`) from a TOML file
+    (``markers_mm``, optional ``body_id``); UsageError naming the file otherwise."""
+    from vrfighter.sim.constellation import ConstellationError, GlassesBody
+
     try:
         with open(path, "rb") as fh:
             doc = tomllib.load(fh)
@@ -125,8 +124,13 @@ def load_layout(path: str) -> GlassesBody:
         raise UsageError(f"--layout {path}: glasses.{err}") from None
 
 
-def build_config(args) -> SimConfig:
-    """The simulator configuration from the options; raises UsageError naming the option."""
+def build_config(args):
+    """The simulator configuration (a :class:`vrfighter.sim.tracker.SimConfig`) from the options;
+    raises UsageError naming the option."""
+    from vrfighter.sim.constellation import GlassesBody, MarkerModel, parse_marker_indices, parse_occlusion
+    from vrfighter.sim.room import TrackerToRoom
+    from vrfighter.sim.tracker import SimConfig
+
     glasses = load_layout(args.layout) if args.layout else GlassesBody()
     if args.body_id is not None:
         glasses = GlassesBody(glasses.markers_mm, args.body_id)
@@ -152,6 +156,8 @@ def build_config(args) -> SimConfig:
 def load_replay(path: str) -> list[tuple[float, bytes]]:
     """``(t, datagram)`` pairs of a recording from ``vrfighter tracker record`` (``t`` in seconds
     since the first datagram), read with ``vrfighter.drivers.recording.read_recording``."""
+    from vrfighter.drivers.recording import RecordingError, read_recording
+
     try:
         recording = read_recording(path)
     except (OSError, RecordingError) as err:
@@ -165,17 +171,20 @@ class TruthWriter:
     """CSV of the true pose per frame: ``fr`` and the head-pose columns, then the target and
     whether the datagram was sent. Readable back as a head-pose track by ``--motion``."""
 
-    COLUMNS = ("fr",) + HEAD_CSV_COLUMNS + ("target_x_m", "target_y_m", "target_z_m", "sent")
+    def __init__(self, path: str, tracker):
+        from vrfighter.sim.head_motion import HEAD_CSV_COLUMNS
 
-    def __init__(self, path: str, tracker: SimTracker):
+        self.columns = ("fr",) + HEAD_CSV_COLUMNS + ("target_x_m", "target_y_m", "target_z_m", "sent")
         self._tracker = tracker
         self._fh = open(path, "w", newline="", encoding="utf-8")
         self._csv = csv.writer(self._fh, lineterminator="\n")
         self._fh.write("# vrfighter sim-tracker ground truth: room frame, metres, seconds; "
                        "quaternion body-to-room, scalar first\n")
-        self._csv.writerow(self.COLUMNS)
+        self._csv.writerow(self.columns)
 
-    def __call__(self, sim: SimFrame) -> None:
+    def __call__(self, sim) -> None:
+        from scipy.spatial.transform import Rotation
+
         q = Rotation.from_matrix(sim.truth.rotation).as_quat()  # x y z w
         q = q if q[3] >= 0 else -q
         target = self._tracker.config.glasses.target(sim.truth)
@@ -188,7 +197,9 @@ class TruthWriter:
         self._fh.close()
 
 
-def summary_line(stats: SendStats, mode: str) -> str:
+def summary_line(stats, mode: str) -> str:
+    """The one line printed at the end: what was sent, lost and how late, from ``stats``
+    (:class:`vrfighter.sim.sender.SendStats`)."""
     seconds = (stats.last_send - stats.first_send) if stats.sent > 1 else 0.0
     return (f"sim-tracker: {mode}: sent {stats.sent} datagrams in {seconds:.2f} s "
             f"({stats.rate_hz:.2f} Hz); lost {stats.lost}, gated {stats.gated}, "
@@ -206,6 +217,8 @@ def default_bind(destination: str) -> str:
 
 def check_options(args) -> int | None:
     """Validate the options that need no file; returns the command port (None = off)."""
+    from vrfighter.sim.sender import is_multicast
+
     command_port = parse_command_port(args.command_port)
     if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
         raise UsageError(f"--duration {args.duration}: expected a positive number of seconds")
@@ -218,6 +231,11 @@ def check_options(args) -> int | None:
 
 def run_sim(args) -> int:
     """Exit 0 after the run, 2 for a bad option or file, 1 when a socket cannot be opened."""
+    from vrfighter.sim.command_server import CommandServer, ControllerState
+    from vrfighter.sim.head_motion import HeadTrackError, motion_from_name
+    from vrfighter.sim.sender import SendStats, UdpSender
+    from vrfighter.sim.tracker import SimTracker, replay_items, run_stream, seconds_of_day, stream_items
+
     try:
         command_port = check_options(args)
         if args.replay:
@@ -296,7 +314,7 @@ def run_sim(args) -> int:
     return 0
 
 
-def current_fr(config: SimConfig, started: list[float]) -> int:
+def current_fr(config, started: list[float]) -> int:
     """The frame counter now (for command-channel messages): frames since the stream started."""
     if not started:
         return config.first_fr

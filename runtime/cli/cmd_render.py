@@ -19,12 +19,10 @@ import json
 import sys
 from pathlib import Path
 
-from vrfighter.motion.errors import MotionFormatError
-
 
 def register(sub) -> None:
     """Add ``render-still`` to the subcommand parser ``sub``."""
-    from .render.presenters import DISPLAY_ONLY_MODES, MODES
+    from vrfighter.runtime.render.modes import DISPLAY_ONLY_MODES, MODES  # names only, no GL
 
     still_modes = [m for m in MODES if m not in DISPLAY_ONLY_MODES]
     parser = sub.add_parser("render-still", help="render one frame of the wall or operator view to a PNG")
@@ -67,7 +65,7 @@ def _resolve_pose_path(path: str, data_arg: str | None) -> Path:
     p = Path(path).expanduser()
     if p.is_file() or p.is_absolute():
         return p
-    from .datadir import DataDirError, resolve_data_dir
+    from vrfighter.runtime.data.datadir import DataDirError, resolve_data_dir
 
     try:
         data = resolve_data_dir(data_arg)
@@ -80,7 +78,7 @@ def _resolve_pose_path(path: str, data_arg: str | None) -> Path:
 def character_colour(name: str | None) -> tuple[tuple[float, float, float], str]:
     """``(colour, where it came from)`` for ``--character``: the library's character, else a
     palette name; ValueError listing both for anything else."""
-    from .render.scene import CHARACTER_COLOURS
+    from vrfighter.runtime.render.scene import CHARACTER_COLOURS
 
     if name is None:
         return CHARACTER_COLOURS["default"], "default"
@@ -104,11 +102,12 @@ def character_colour(name: str | None) -> tuple[tuple[float, float, float], str]
 
 def run(args) -> int:
     """Render and write the PNG; exit 0, or 2 with one ``error:`` line for any bad input."""
+    from vrfighter.motion.errors import MotionFormatError
     from vrfighter.rig.projection import ProjectionError
     from vrfighter.rig.rigfile import RigFileError
 
-    from .render.context import RenderContextError
-    from .render.still import (StillError, load_still_rig, mannequin, parse_pose_spec, pick_screen,
+    from vrfighter.runtime.render.context import RenderContextError
+    from vrfighter.runtime.render.still import (StillError, load_still_rig, mannequin, parse_pose_spec, pick_screen,
                                pose_from_file, render_still, save_png, still_state)
 
     try:

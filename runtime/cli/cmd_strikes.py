@@ -5,7 +5,7 @@ a starting annotation sidecar.
 [--annotations DIR] [--no-sidecar] [--asf SKELETON.asf] [--scale M_PER_UNIT]``
 
 - the take's name (``take`` of every strike) is FILE's path relative to the data directory
-  (``--data``, ``$VRFIGHTER_DATA``, ``../shared/mocap``; see :mod:`vrfighter.runtime.datadir`) when FILE is
+  (``--data``, ``$VRFIGHTER_DATA``, ``../shared/mocap``; see :mod:`vrfighter.runtime.data.datadir`) when FILE is
   inside it, else FILE's name;
 - the take's sidecar, if any, is applied (:func:`vrfighter.motion.annotations.annotated_strikes`: first
   ``--annotations DIR``, then ``FILE.strikes.toml`` beside the take); ``--no-sidecar`` shows the
@@ -25,14 +25,6 @@ import json
 import sys
 from pathlib import Path
 
-from vrfighter.motion.annotations import (AnnotationError, annotated_strikes, find_sidecar, sidecar_path,
-                                write_sidecar)
-from vrfighter.motion.errors import BodyMapError, MotionFormatError
-from vrfighter.motion.fk import forward_kinematics
-from vrfighter.motion.io import load_motion
-from vrfighter.motion.segmentation import SEGMENTATION_VERSION, detect_strikes
-
-from . import datadir
 
 
 def register(sub) -> None:
@@ -73,6 +65,8 @@ def take_name(path: str | Path, data_dir: Path | None) -> str:
 
 
 def _data_dir(args) -> Path | None:
+    from vrfighter.runtime.data import datadir
+
     resolved = datadir.resolve_data_dir(getattr(args, "data", None))
     return resolved.path if resolved.exists else None
 
@@ -84,6 +78,14 @@ def _error(message: str) -> int:
 
 def run_strikes(args) -> int:
     """``vrfighter strikes``: exit 0, or 2 (see the module docstring)."""
+    from vrfighter.motion.annotations import (AnnotationError, annotated_strikes, find_sidecar, sidecar_path,
+                                              write_sidecar)
+    from vrfighter.motion.errors import BodyMapError, MotionFormatError
+    from vrfighter.motion.fk import forward_kinematics
+    from vrfighter.motion.io import load_motion
+    from vrfighter.motion.segmentation import SEGMENTATION_VERSION, detect_strikes
+    from vrfighter.runtime.data import datadir
+
     try:
         data = _data_dir(args)
     except datadir.DataDirError as exc:

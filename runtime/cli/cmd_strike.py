@@ -1,7 +1,7 @@
 """`vrfighter motion strike`: retrieval plus adaptation for one strike, written as BVH.
 
-``register_strike(motion_subparsers)`` adds ``strike`` to the ``motion`` group (runtime/cmd_motion.py
-calls it); ``register(subparsers)`` adds a standalone ``vrfighter strike`` with the same options.
+``register_strike(motion_subparsers)`` adds ``strike`` to the ``motion`` group (the CLI's table
+hands it to :func:`vrfighter.runtime.cli.cmd_motion.register`).
 """
 
 from __future__ import annotations
@@ -32,12 +32,8 @@ def register_strike(motion_sub) -> None:
     _options(motion_sub.add_parser("strike", help="retrieve and adapt one strike to a target, write BVH"))
 
 
-def register(sub) -> None:
-    """Add a standalone ``strike`` subcommand (same as ``motion strike``)."""
-    _options(sub.add_parser("strike", help="retrieve and adapt one strike to a target, write BVH"))
-
-
 def run(args) -> int:
+    """``vrfighter motion strike``: exit 0, or 2 for bad input."""
     import numpy as np
 
     from vrfighter.calibration.library import CHARACTERS_FILE
@@ -48,7 +44,7 @@ def run(args) -> int:
     from vrfighter.motion.mirep import decode
     from vrfighter.motion.retrieval import Request, RequestError, Retriever, guard_pose
 
-    from .datadir import DataDirError, resolve_data_dir
+    from vrfighter.runtime.data.datadir import DataDirError, resolve_data_dir
 
     try:
         data = resolve_data_dir(getattr(args, "data", None))

@@ -9,7 +9,7 @@ On the wall (``--rig wall``): the real tracker's datagrams on the rig's port, th
 renderer full screen, the supervisor's keys on this terminal and in the window. ``--sim`` is the
 laptop mode (default rig ``laptop``): a simulated tracker sends real DTrack datagrams over UDP
 loopback. Without a display (no ``DISPLAY``/``WAYLAND_DISPLAY``) ``--sim`` runs headless: a
-20 s session with the shipped demo command script (``runtime/scripts/demo.txt``) unless
+20 s session with the shipped demo command script (``runtime/app/scripts/demo.txt``) unless
 ``--commands``/``--duration`` say otherwise, rendered offscreen. At the end the session log is
 summarised by ``vrfighter report`` into ``--report DIR`` (default: beside the log) and the
 summary is printed. See :mod:`vrfighter.runtime.session` for the threads and the frame loop.
@@ -26,7 +26,6 @@ import os
 import sys
 from pathlib import Path
 
-DEMO_SCRIPT = Path(__file__).with_name("scripts") / "demo.txt"
 DEMO_DURATION_S = 20.0
 
 
@@ -67,9 +66,10 @@ def has_display(env=os.environ) -> bool:
 
 
 def options_from_args(args, env=os.environ):
-    """:class:`vrfighter.runtime.session.SessionOptions` from the command line (the display decides the
+    """:class:`vrfighter.runtime.app.session.SessionOptions` from the command line (the display decides the
     headless demo defaults)."""
-    from .session import SessionOptions
+    from vrfighter.runtime.app.commands import DEMO_SCRIPT
+    from vrfighter.runtime.app.session import SessionOptions
 
     headless = bool(args.headless or args.no_render or not has_display(env))
     commands, duration = args.commands, args.duration
@@ -85,7 +85,7 @@ def options_from_args(args, env=os.environ):
 
 def _fetch_if_missing(args) -> int | None:
     """A fresh machine: fill the user cache from the datasets' public sources first."""
-    from .datadir import DataDirError, resolve_data_dir
+    from vrfighter.runtime.data.datadir import DataDirError, resolve_data_dir
     try:
         data = resolve_data_dir(getattr(args, "data", None))
     except DataDirError as err:
@@ -96,7 +96,7 @@ def _fetch_if_missing(args) -> int | None:
     if getattr(args, "no_fetch", False) or not args.sim:
         print(f"error: {data.describe()}", file=sys.stderr)
         return 2
-    from .datasets import fetch, load_manifest
+    from vrfighter.runtime.data.datasets import fetch, load_manifest
     print(f"no motion-capture data yet; downloading the default datasets into {data.path}", file=sys.stderr)
     report = fetch(load_manifest(), data.path, progress=not args.json)
     print(report.summary(), file=sys.stderr)
@@ -104,8 +104,8 @@ def _fetch_if_missing(args) -> int | None:
 
 
 def run(args) -> int:
-    from .commands import ScriptError
-    from .session import Session, SessionError
+    from vrfighter.runtime.app.commands import ScriptError
+    from vrfighter.runtime.app.session import Session, SessionError
 
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     code = _fetch_if_missing(args)
@@ -129,7 +129,7 @@ def run(args) -> int:
         return 130
     summary = result.summary()
     if not args.no_report:
-        from .report import write_report
+        from vrfighter.runtime.app.report import write_report
         out_dir = Path(args.report) if args.report else result.log_path.with_suffix("")
         try:
             report = write_report(result.log_path, out_dir)

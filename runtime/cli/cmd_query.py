@@ -26,9 +26,8 @@ the user cache's file for the data directory). Exit codes: 0 done, 2 bad input (
 unknown character or limb, a target that is not finite or is absurdly far, a pose file or frame
 that cannot be used), each with a message on stderr.
 
-The ``db`` group belongs to :mod:`vrfighter.runtime.cmd_db`: it adds this subcommand by calling
-:func:`register_query` with its sub-parsers; :func:`register` adds the same command as
-``vrfighter query`` (an alias, for tests and for a ``db`` group that does not have it yet).
+The ``db`` group belongs to :mod:`vrfighter.runtime.cli.cmd_db`; the CLI's table hands it
+:func:`register_query` to call with its sub-parsers.
 """
 
 from __future__ import annotations
@@ -40,14 +39,9 @@ import sys
 import warnings
 from pathlib import Path
 
-from vrfighter.motion.characters import CharacterError, find_character, load_characters
-from vrfighter.motion.database import DatabaseError
-from vrfighter.motion.dbcache import CacheWarning, open_database
-from vrfighter.motion.errors import BodyMapError, MotionFormatError
-from vrfighter.motion.io import load_motion
-from vrfighter.motion.retrieval import LIMBS, STAGES, Request, RequestError, Retriever, guard_pose, pose_of_motion
-
-from .datadir import DataDirError, resolve_data_dir
+LIMB_NAMES = "left_hand, right_hand, left_foot, right_foot (or the kinds left_punch ... right_kick)"
+"""Help text only; :data:`vrfighter.motion.retrieval.LIMBS` decides (kept out of the parser so
+``--help`` does not import numpy)."""
 
 
 def register_query(db_sub) -> None:
@@ -56,19 +50,13 @@ def register_query(db_sub) -> None:
                                  description=_DESCRIPTION))
 
 
-def register(sub) -> None:
-    """Add ``query`` to the top-level sub-parsers (``vrfighter query``: the same as ``db query``)."""
-    _arguments(sub.add_parser("query", help="search the database for a strike (alias of `db query`)",
-                              description=_DESCRIPTION))
-
-
 _DESCRIPTION = ("Search the motion database for the strike of a limb at a target (fighter's root "
                 "frame, metres) from the fighter's current pose, as the rig's search thread does.")
 
 
 def _arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--character", required=True, metavar="NAME", help="a character of the library")
-    parser.add_argument("--limb", required=True, metavar="LIMB", help=", ".join(LIMBS))
+    parser.add_argument("--limb", required=True, metavar="LIMB", help=LIMB_NAMES)
     parser.add_argument("--target", required=True, nargs=3, metavar=("X", "Y", "Z"),
                         help="target in the fighter's root frame (m): X its left, Y up, Z forward")
     parser.add_argument("--from-pose", default="guard", metavar="POSE",
@@ -90,8 +78,11 @@ def _error(message: str) -> int:
 
 
 def _open(args):
-    """The database through its cache (warnings about an unusable cache go to stderr)."""
-    from .cmd_db import default_cache_path
+    """The database through its cache and the data directory, ``(Database, Path)`` (warnings about
+    an unusable cache go to stderr)."""
+    from vrfighter.motion.dbcache import CacheWarning, open_database
+    from vrfighter.runtime.data.cache import default_cache_path
+    from vrfighter.runtime.data.datadir import DataDirError, resolve_data_dir
 
     data = resolve_data_dir(getattr(args, "data", None))
     if not data.exists:
@@ -109,6 +100,9 @@ def _open(args):
 def current_pose(db, spec: str, data_dir: Path):
     """The current pose ``(MIClip, frame, description)`` named by ``--from-pose``. RequestError
     (or MotionFormatError, BodyMapError, OSError for an unreadable take) otherwise."""
+    from vrfighter.motion.io import load_motion
+    from vrfighter.motion.retrieval import RequestError, guard_pose, pose_of_motion
+
     if spec == "guard":
         return guard_pose(db), 0, "guard (database)"
     head, sep, tail = spec.rpartition(":")
@@ -133,8 +127,14 @@ def current_pose(db, spec: str, data_dir: Path):
 
 def run_query(args) -> int:
     """``vrfighter db query``."""
+    from vrfighter.calibration.library import CHARACTERS_FILE
+    from vrfighter.motion.characters import CharacterError, find_character, load_characters
+    from vrfighter.motion.database import DatabaseError
+    from vrfighter.motion.errors import BodyMapError, MotionFormatError
+    from vrfighter.motion.retrieval import Request, RequestError, Retriever
+    from vrfighter.runtime.data.datadir import DataDirError
+
     try:
-        from vrfighter.calibration.library import CHARACTERS_FILE
 
         library = load_characters(args.characters or CHARACTERS_FILE)
         character = find_character(library, args.character)
@@ -165,7 +165,9 @@ def run_query(args) -> int:
 
 
 def format_selection(s, described: str = "") -> str:
-    """The Selection as a few readable lines."""
+    """The Selection ``s`` as a few readable lines (``described``: the current pose's words)."""
+    from vrfighter.motion.retrieval import STAGES
+
     t = s.request.target
     lines = [f"{s.request.limb} of {s.character} at ({t[0]:.2f}, {t[1]:.2f}, {t[2]:.2f}) m"
              + (f" from {described}" if described else "") + f" ({s.method} search)",

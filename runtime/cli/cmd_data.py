@@ -20,16 +20,12 @@ import json
 import sys
 from pathlib import Path
 
-from vrfighter.motion.bodymap import find_body_map
-from vrfighter.motion.errors import BodyMapError, MotionFormatError
-from vrfighter.motion.io import FORMATS, load_motion
-from vrfighter.motion.morphology import measure
-
-from . import datadir, datasets
 
 
 def register(subparsers) -> None:
-    """Add ``data where`` and ``data fetch`` to the top-level subcommands."""
+    """Add ``data where``, ``data fetch`` and ``data survey`` to the top-level subcommands."""
+    from vrfighter.runtime.data import datadir  # standard library only: the default path in the help
+
     parser = subparsers.add_parser(
         "data", help="find or download the motion-capture data",
         description="Find or download the motion-capture data files.")
@@ -80,6 +76,8 @@ def _error(message: str) -> int:
 
 def run_where(args: argparse.Namespace) -> int:
     """Print the resolved data directory, its rule and its contents."""
+    from vrfighter.runtime.data import datadir, datasets
+
     try:
         resolved = datadir.resolve_data_dir(getattr(args, "data", None))
         manifest = datasets.load_manifest()
@@ -109,6 +107,8 @@ def run_where(args: argparse.Namespace) -> int:
 
 def run_fetch(args: argparse.Namespace) -> int:
     """Download the manifest's files into the destination and print the report."""
+    from vrfighter.runtime.data import datadir, datasets
+
     try:
         manifest = datasets.load_manifest(args.manifest)
         if args.only:
@@ -139,12 +139,19 @@ def run_fetch(args: argparse.Namespace) -> int:
 
 def motion_files(data_dir: Path) -> list[Path]:
     """Every take under ``data_dir`` (.bvh and .amc; ASF skeletons are read with their AMC)."""
+    from vrfighter.motion.io import FORMATS
+
     return sorted(p for p in data_dir.rglob("*")
                   if p.is_file() and p.suffix.lower() in FORMATS and p.suffix.lower() != ".asf")
 
 
 def survey(data_dir: Path) -> dict:
     """Load every take; returns ``{"takes": [...], "errors": [...]}`` with per-take facts in metres."""
+    from vrfighter.motion.bodymap import find_body_map
+    from vrfighter.motion.errors import BodyMapError, MotionFormatError
+    from vrfighter.motion.io import load_motion
+    from vrfighter.motion.morphology import measure
+
     takes, errors = [], []
     for path in motion_files(data_dir):
         rel = str(path.relative_to(data_dir))
@@ -168,6 +175,8 @@ def survey(data_dir: Path) -> dict:
 
 def run_survey(args: argparse.Namespace) -> int:
     """Print what every take is (frames, rate, size); bad files are reported and skipped."""
+    from vrfighter.runtime.data import datadir
+
     try:
         data = datadir.resolve_data_dir(getattr(args, "data", None))
     except datadir.DataDirError as err:

@@ -6,7 +6,6 @@ import json
 import sys
 from pathlib import Path
 
-from .sessionlog import SessionLogError
 
 
 def register(sub) -> None:
@@ -25,7 +24,8 @@ def default_out_dir(log: Path) -> Path:
 
 def run(args) -> int:
     """Exit 0 with the report written; 2 when the log cannot be read."""
-    from .report import format_summary, write_report
+    from vrfighter.runtime.app.report import format_summary, write_report
+    from vrfighter.runtime.app.sessionlog import SessionLogError
     log = Path(args.log)
     out = Path(args.out) if args.out else default_out_dir(log)
     try:

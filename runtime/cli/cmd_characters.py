@@ -5,11 +5,6 @@ from __future__ import annotations
 import json
 import sys
 
-from vrfighter.calibration.library import CHARACTERS_FILE
-from vrfighter.motion.characters import SEGMENTS, Character, CharacterError, character_from_skeleton, \
-    load_characters
-from vrfighter.motion.errors import BodyMapError, MotionFormatError
-from vrfighter.motion.io import load_motion
 
 
 def register(sub) -> None:
@@ -18,23 +13,29 @@ def register(sub) -> None:
     parser.add_argument("--json", action="store_true",
                         help="print a JSON list of {name, height_m, segments, spine_joints, colour, ...}")
     parser.add_argument("--file", metavar="TOML", default=None,
-                        help=f"character library file (default: the shipped {CHARACTERS_FILE.name})")
+                        help="character library file (default: the shipped one)")
     parser.add_argument("--actor", metavar="FILE", action="append", default=[],
                         help="also list the skeleton of a .bvh/.amc/.asf file as a character "
                              "(repeatable)")
     parser.set_defaults(func=run_characters)
 
 
-def collect(file: str | None = None, actors: list[str] | tuple[str, ...] = ()) -> list[Character]:
-    """The library's characters (in file order), then one per actor file."""
+def collect(file: str | None = None, actors: list[str] | tuple[str, ...] = ()) -> list:
+    """The library's characters (``Character``, in file order), then one per actor file."""
+    from vrfighter.calibration.library import CHARACTERS_FILE
+    from vrfighter.motion.characters import character_from_skeleton, load_characters
+    from vrfighter.motion.io import load_motion
+
     characters = list(load_characters(file or CHARACTERS_FILE).values())
     for path in actors:
         characters.append(character_from_skeleton(load_motion(path).skeleton))
     return characters
 
 
-def format_table(characters: list[Character]) -> str:
+def format_table(characters: list) -> str:
     """Rows = height, spine joints and segments (metres); columns = characters."""
+    from vrfighter.motion.characters import SEGMENTS
+
     names = [c.name for c in characters]
     width = max([len(n) for n in names] + [7]) + 2
     lines = ["".ljust(16) + "".join(n.rjust(width) for n in names),
@@ -49,6 +50,10 @@ def format_table(characters: list[Character]) -> str:
 
 def run_characters(args) -> int:
     """``vrfighter characters``: exit 0, or 2 when the library (or an actor file) is unusable."""
+    from vrfighter.calibration.library import CHARACTERS_FILE
+    from vrfighter.motion.characters import CharacterError
+    from vrfighter.motion.errors import BodyMapError, MotionFormatError
+
     try:
         characters = collect(args.file, args.actor)
     except (CharacterError, MotionFormatError, BodyMapError, OSError) as err:

@@ -1,0 +1,213 @@
+"""``vrfighter db build|info|report``: the motion database of the strike clips.
+
+- ``vrfighter db build [--data DIR] [--out FILE] [--annotations DIR] [--clusters K] [--rebuild]``:
+  build (or bring up to date) the database of the data directory and write its cache
+  (:mod:`vrfighter.motion.dbcache`), with a progress bar on stderr. Only takes whose files changed are
+  rebuilt unless ``--rebuild``.
+- ``vrfighter db info [--data DIR] [--db FILE] [--json]``: clips, actors with heights, clips per
+  kind, poses, clusters, build time. ``--json`` prints exactly ``clips``, ``actors`` (``name``,
+  ``height_m``, ``clips``), ``kinds`` (``left_punch``, ``right_punch``, ``left_kick``,
+  ``right_kick``), ``poses``, ``clusters``, ``build_seconds``.
+- ``vrfighter db report --out DIR [--data DIR] [--db FILE]``: pictures to check the segmentation
+  by eye (matplotlib PNG): per actor the hit trajectories and their bounding boxes in the clips'
+  start root frames (top and side views), and contact sheets of every clip's hit pose.
+
+The cache file defaults to ``<user cache>/vrfighter/db/<data folder>-<digest>.npz`` (beside the
+``mocap`` folder of :func:`vrfighter.runtime.data.cache.default_cache_path`), one per data directory; ``info`` and
+``report`` build it first when it is missing or stale. Exit codes: 0 done, 2 bad input (no data
+directory, a bad annotation sidecar, no clips, an unwritable output).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from pathlib import Path
+
+
+def register(sub, members=()) -> None:
+    """Add ``db build``, ``db info`` and ``db report`` to the subcommand parser ``sub``, then call
+    each of ``members`` (``register(db_subparsers)`` of another module, e.g. ``db query``) on the
+    group's sub-parsers."""
+    parser = sub.add_parser("db", help="build and inspect the motion database of strike clips",
+                            description="The motion database: strike clips of every actor, hit "
+                                        "trajectories, pose clusters; cached per data directory.")
+    dsub = parser.add_subparsers(dest="db_command", metavar="ACTION")
+    dsub.required = True
+
+    build = dsub.add_parser("build", help="build the database (incrementally) and write its cache")
+    _common(build)
+    build.add_argument("--out", metavar="FILE", help="cache file to write (default: the user cache, "
+                                                     "one file per data directory)")
+    build.add_argument("--rebuild", action="store_true", help="ignore the existing cache (cold build)")
+    build.add_argument("--clusters", type=int, metavar="K",
+                       help="number of pose clusters (default: one per 14 poses)")
+    build.add_argument("--no-progress", action="store_true", help="no progress bar")
+    build.add_argument("--json", action="store_true", help="print the summary as JSON")
+    build.set_defaults(func=run_build)
+
+    info = dsub.add_parser("info", help="actors, clips per kind, poses, clusters, build time")
+    _common(info)
+    info.add_argument("--db", metavar="FILE", help="cache file (default: the user cache's one)")
+    info.add_argument("--json", action="store_true", help="print one JSON object")
+    info.set_defaults(func=run_info)
+
+    report = dsub.add_parser("report", help="PNG pictures of the hit trajectories and hit poses")
+    _common(report)
+    report.add_argument("--db", metavar="FILE", help="cache file (default: the user cache's one)")
+    report.add_argument("--out", required=True, metavar="DIR", help="folder for the PNG files")
+    report.set_defaults(func=run_report)
+
+    for add in members:
+        add(dsub)
+
+
+def _common(parser) -> None:
+    # SUPPRESS: the top-level --data (before `db`) stays in effect when this one is not given
+    parser.add_argument("--data", metavar="DIR", default=argparse.SUPPRESS,
+                        help="motion-capture data directory (also accepted before `db`)")
+    parser.add_argument("--annotations", metavar="DIR",
+                        help="folder of annotation sidecars mirroring the data directory "
+                             "(<DIR>/<take>.strikes.toml; sidecars beside the takes are used too)")
+
+
+def _error(message: str) -> int:
+    print(f"vrfighter db: error: {message}", file=sys.stderr)
+    return 2
+
+
+class _Bar:
+    """A tqdm bar fed by the database's ``progress(done, total, what)`` callback."""
+
+    def __init__(self, enabled: bool | None):
+        self.enabled = enabled
+        self.bar = None
+
+    def __call__(self, done: int, total: int, what: str) -> None:
+        if self.bar is None:
+            from tqdm import tqdm
+
+            disable = None if self.enabled is None else not self.enabled
+            self.bar = tqdm(total=total, unit="take", desc="db", file=sys.stderr, disable=disable,
+                            dynamic_ncols=True, leave=False)
+        self.bar.set_postfix_str(Path(what).name, refresh=False)
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _open(args, cache_path: Path | None, *, rebuild: bool = False, k: int | None = None,
+          progress: bool | None = None, write_errors: str = "warn"):
+    """Resolve the data directory and open the database through the cache; returns ``(Database,
+    cache path)``. Raises DataDirError, DatabaseError, OSError."""
+    from vrfighter.motion.dbcache import CacheWarning, open_database
+    from vrfighter.runtime.data.cache import default_cache_path
+    from vrfighter.runtime.data.datadir import DataDirError, resolve_data_dir
+
+    data = resolve_data_dir(getattr(args, "data", None))
+    if not data.exists:
+        raise DataDirError(f"no data directory: {data.describe()}")
+    path = Path(cache_path) if cache_path else default_cache_path(data.path)
+    bar = _Bar(progress)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", CacheWarning)
+        try:
+            db = open_database(data.path, path, annotation_dir=args.annotations, progress=bar,
+                               rebuild=rebuild, k=k, write_errors=write_errors)
+        finally:
+            bar.close()
+    for w in caught:
+        if issubclass(w.category, CacheWarning):
+            print(f"vrfighter db: warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    return db, path
+
+
+def summary(db) -> dict:
+    """``db build --json``: the info object plus the cache, its status, takes and skips."""
+    out = db.info()
+    out.update({"cache": db.cache, "status": db.cache_status, "rebuilt_takes": db.rebuilt_takes,
+                "takes": len(db.take_data), "skeletons": len({a.signature for a in db.actors}),
+                "skipped": [{"take": rel, "reason": reason} for rel, reason in db.skipped]})
+    return out
+
+
+def _errors() -> tuple[type[BaseException], ...]:
+    """The exceptions that are bad input here (imported when a handler runs)."""
+    from vrfighter.motion.database import DatabaseError
+    from vrfighter.runtime.data.datadir import DataDirError
+    return DataDirError, DatabaseError, OSError, ValueError
+
+
+def run_build(args) -> int:
+    """``vrfighter db build``."""
+    from vrfighter.motion.strikes import KINDS
+
+    try:
+        db, path = _open(args, args.out, rebuild=args.rebuild, k=args.clusters,
+                         progress=not (args.no_progress or args.json), write_errors="raise")
+    except _errors() as err:
+        return _error(str(err))
+    if args.json:
+        json.dump(summary(db), sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return 0
+    info = db.info()
+    kinds = ", ".join(f"{info['kinds'][k]} {k}" for k in KINDS)
+    print(f"{info['clips']} clips ({kinds}) of {len(db.actors)} actors, {info['poses']} poses in "
+          f"{info['clusters']} clusters")
+    what = {"loaded": "up to date", "updated": f"updated ({db.rebuilt_takes} takes rebuilt)",
+            "built": f"built ({db.rebuilt_takes} takes)"}.get(db.cache_status, db.cache_status)
+    print(f"{path}: {what}; build {db.build_seconds:.2f} s")
+    for rel, reason in db.skipped:
+        print(f"skipped {rel}: {reason}", file=sys.stderr)
+    return 0
+
+
+def run_info(args) -> int:
+    """``vrfighter db info``."""
+    try:
+        db, path = _open(args, args.db)
+    except _errors() as err:
+        return _error(str(err))
+    info = db.info()
+    if args.json:
+        json.dump(info, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return 0
+    print(f"database: {path} ({db.cache_status}); data: {db.data_dir}")
+    print(f"clips:    {info['clips']} from {len(db.take_data)} takes")
+    print("actors:")
+    for a, row in zip(db.actors, info["actors"]):
+        print(f"  {row['name']:<24} {row['height_m']:.2f} m  leg {a.morphology.leg:.3f} m  "
+              f"{row['clips']:3d} clips  {len(a.takes)} takes")
+    print("kinds:    " + ", ".join(f"{k} {v}" for k, v in info["kinds"].items()))
+    print(f"poses:    {info['poses']} (every {1 / db.config.pose_rate:.3f} s of clip)")
+    print(f"clusters: {info['clusters']}")
+    print(f"build:    {info['build_seconds']:.2f} s")
+    for rel, reason in db.skipped:
+        print(f"skipped:  {rel}: {reason}")
+    return 0
+
+
+def run_report(args) -> int:
+    """``vrfighter db report``."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return _error("db report needs matplotlib (pip install matplotlib)")
+    from vrfighter.runtime.app.dbreport import write_report
+
+    try:
+        db, _ = _open(args, args.db)
+        files = write_report(db, Path(args.out))
+    except _errors() as err:
+        return _error(str(err))
+    for f in files:
+        print(f)
+    return 0
