@@ -84,7 +84,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import find_peaks
 
 from .bodymap import BodyMap, find_body_map
 from .fk import forward_kinematics
@@ -350,6 +349,8 @@ def _limb_candidates(sig: TakeSignals, kind: str, prm: DetectorParams) -> list[_
         height = sig.end_height[:, limb]
         support = sig.end_height[:, other]
         gate = stands & (height >= prm.kick_height) & (support <= prm.support_height)
+
+    from scipy.signal import find_peaks  # here: loading a cached database needs no scipy.signal (~0.5 s)
 
     peaks, _ = find_peaks(np.concatenate([[-np.inf], e, [-np.inf]]), height=e_min)
     peaks = peaks - 1

@@ -26,8 +26,7 @@ for argv in [["--help"]] + [[n, "--help"] for n in names] + [[g, a, "--help"] fo
             helped.append((argv, exit.code, len(out.getvalue())))
 ours = sorted(m for m in sys.modules if m.startswith("vrfighter.")
               and not m.startswith(("vrfighter.runtime.cli", "vrfighter.runtime.render.modes"))
-              and m not in ("vrfighter.runtime", "vrfighter.runtime.data", "vrfighter.runtime.data.datadir",
-                            "vrfighter.runtime.render"))
+              and m not in ("vrfighter.runtime", "vrfighter.runtime.render"))
 print(json.dumps({"names": names, "helped": helped, "heavy": [m for m in HEAVY if m in sys.modules],
                   "ours": ours}))
 """
@@ -51,7 +50,7 @@ def test_help_of_every_subcommand_imports_no_heavy_module():
     assert len(result["helped"]) == 1 + len(result["names"]) + len(GROUP_ACTIONS)
     assert all(code == 0 and size > 0 for _, code, size in result["helped"]), result["helped"]
     assert result["heavy"] == []
-    # nor our library: only the CLI, the data-directory rules and the presenters' names are loaded
+    # nor our library: only the CLI and the presenters' names are loaded
     assert result["ours"] == []
 
 

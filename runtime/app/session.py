@@ -57,6 +57,7 @@ import numpy as np
 from .commands import CommandBus, ScriptScheduler, load_script, parse_script
 from .fighter import Fighter, FighterParams, FighterState
 from .sessionlog import SessionLog, make_header
+from .startup import StartupMarks
 
 log = logging.getLogger("vrfighter.session")
 
@@ -122,6 +123,7 @@ class SessionResult:
     command_latency_frames: list[int] = field(default_factory=list)
     render: str = ""
     errors: list[str] = field(default_factory=list)
+    startup: dict[str, float] = field(default_factory=dict)
 
     def summary(self) -> dict:
         def med(v):
@@ -137,7 +139,8 @@ class SessionResult:
                 "tracker_to_frame_ms_median": med(self.latency_ms),
                 "stages_ms_median": {k: med(v) for k, v in self.timings.items()},
                 "command_to_strike_frames_max": max(self.command_latency_frames, default=None),
-                "render": self.render, "errors": self.errors}
+                "render": self.render, "errors": self.errors,
+                "first_frame_s": self.startup.get("first_frame"), "startup_s": dict(self.startup)}
 
 
 class SessionError(RuntimeError):
@@ -187,6 +190,7 @@ class Session:
         self._stop = threading.Event()
         self.stop_reason = ""
         self._threads: list = []
+        self.startup = StartupMarks()   # seconds from the process start to each step of the set-up
 
     def stop(self, reason: str = "stopped") -> None:
         if not self._stop.is_set():
@@ -232,6 +236,7 @@ class Session:
             self.db = open_database(data.path, cache, write_errors="warn")
         except Exception as err:   # noqa: BLE001 - any failure to build is a start-up error
             raise SessionError(f"motion database of {data.path}: {err}") from None
+        self.startup.mark("database")
         if not self.db.clips:
             raise SessionError(f"no strike clips in {data.path}")
         self.retriever = Retriever(self.db, self.characters)
@@ -355,6 +360,7 @@ class Session:
             raise SessionError(f"--mode {o.mode!r}: expected follow or fixed")
         if o.duration_s is not None and not (o.duration_s > 0 and math.isfinite(o.duration_s)):
             raise SessionError(f"--duration {o.duration_s}: expected a positive number of seconds")
+        self.startup.mark("session")
         self._load()
         script = self._script()
         self.rate_hz = float(self.rig.display.refresh_hz)
@@ -385,6 +391,7 @@ class Session:
             restore.append(self._install_signals())
             self._start_inputs(restore)
             renderer, window = self._start_render(errors)
+            self.startup.mark("render_ready")
             self.window = window
             # a full collection over the database, the retriever and the bodies stalls a frame for
             # 30-50 ms: what exists now lives as long as the session, keep the collector off it
@@ -663,6 +670,8 @@ class Session:
                         if len(errors) < 20:
                             errors.append(f"render t={t:.3f}: {err}")
                 f = self.clock()
+                if k == 0:
+                    self.startup.mark("first_frame")
                 # ---- log
                 stage = {"tracker_ms": (b - a) * 1e3, "head_ms": (c - b) * 1e3, "behaviour_ms": (d - c) * 1e3,
                          "adapt_ms": (e - d) * 1e3, "render_ms": (f - e) * 1e3}
@@ -689,7 +698,7 @@ class Session:
         duration = self.clock() - self.t0
         return SessionResult(slog.path, k, duration, counts["strikes"], counts["hits"], counts["misses"],
                              self.stop_reason or "stopped", timings, frame_ms, latency_ms, cmd_latency,
-                             getattr(self, "render_info", ""), errors)
+                             getattr(self, "render_info", ""), errors, dict(self.startup.marks))
 
     def _trigger_rows(self, trigger) -> dict:
         """``{"triggers": [[event, code, requested_t, sent_t, error], ...]}`` for the markers the

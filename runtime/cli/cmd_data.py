@@ -24,8 +24,6 @@ from pathlib import Path
 
 def register(subparsers) -> None:
     """Add ``data where``, ``data fetch`` and ``data survey`` to the top-level subcommands."""
-    from vrfighter.runtime.data import datadir  # standard library only: the default path in the help
-
     parser = subparsers.add_parser(
         "data", help="find or download the motion-capture data",
         description="Find or download the motion-capture data files.")
@@ -47,7 +45,7 @@ def register(subparsers) -> None:
                     "complete are skipped. Exit code 1 if any file failed.")
     fetch.add_argument("--dest", metavar="DIR",
                        help="where to put the files (default: --data if given, else the user "
-                            f"cache, {datadir.user_cache_dir()})")
+                            "cache, which `vrfighter data where` shows when nothing else is set)")
     fetch.add_argument("--mirror", metavar="URL",
                        help="fetch every file from URL/<relative path> instead of its public "
                             "source (http(s) URL, file:// URL or a local folder)")

@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import json
 import sys
-import tomllib
-from dataclasses import asdict
 from typing import Mapping
 
 
@@ -39,6 +37,8 @@ def _toml_line(fragment: Mapping) -> str:
 
 def read_rig(path: str) -> Mapping:
     """The rig file at ``path`` parsed as TOML; :class:`ValueError` naming the file on errors."""
+    import tomllib
+
     try:
         with open(path, "rb") as f:
             return tomllib.load(f)
@@ -51,6 +51,8 @@ def read_rig(path: str) -> Mapping:
 def run(args) -> int:
     """Print the listing (and the rig file's device check); 0, or 2 for an unreadable rig file."""
     from vrfighter.drivers import emitter as emitter_driver
+    from dataclasses import asdict
+
     from vrfighter.runtime.app.devices import collect, probe_devices
 
     report = collect()

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import sys
 from pathlib import Path
@@ -147,6 +145,8 @@ def export_csv(motion, out, units: str = "m") -> None:
     Joint names are as written in the file (End Sites as ``<parent>_end``); positions in metres
     (``units="m"``) or the file's native unit (``"native"``); time in seconds from frame 0.
     """
+    import csv
+
     import numpy as np
 
     from vrfighter.motion.fk import forward_kinematics
@@ -206,6 +206,8 @@ def run_retarget(args) -> int:
 
 def run_export(args) -> int:
     """``vrfighter motion export``: exit 0, or 2 when the file cannot be read or written."""
+    import io
+
     from vrfighter.motion.errors import MotionFormatError
 
     try:

@@ -21,7 +21,6 @@ socket could not be opened.
 from __future__ import annotations
 
 import json
-import logging
 import os
 import sys
 from pathlib import Path
@@ -107,6 +106,8 @@ def run(args) -> int:
     from vrfighter.runtime.app.commands import ScriptError
     from vrfighter.runtime.app.session import Session, SessionError
 
+    import logging
+
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     code = _fetch_if_missing(args)
     if code is not None:
@@ -154,6 +155,15 @@ def _error_text(s: dict) -> str:
     return f"; hit error median {e['median'] * 100:.1f} cm, max {e['max'] * 100:.1f} cm"
 
 
+def _startup_text(s: dict) -> str:
+    """``first frame 1.23 s after the process started (session 0.3, database 0.9, ...)``."""
+    marks = s.get("startup_s") or {}
+    if s.get("first_frame_s") is None:
+        return "first frame: none"
+    steps = ", ".join(f"{k.replace('_', ' ')} {v:.2f}" for k, v in marks.items() if k != "first_frame")
+    return f"first frame {s['first_frame_s']:.2f} s after the process started ({steps} s)"
+
+
 def format_summary(s: dict) -> str:
     """The end-of-session lines a supervisor reads."""
     lines = [f"session: {s['frames']} frames in {s['duration_s']:.1f} s (stopped: {s['stop']}); "
@@ -161,6 +171,7 @@ def format_summary(s: dict) -> str:
              f"strikes {s['strikes']}: {s['hits']} hits, {s['misses']} misses" + _error_text(s),
              f"frame time median {s['frame_ms_median']} ms, p99 {s['frame_ms_p99']} ms, max {s['frame_ms_max']} ms; "
              f"tracker-to-frame {s['tracker_to_frame_ms_median']} ms median",
+             _startup_text(s),
              f"log: {s['log']}"]
     if s.get("report"):
         lines.append(f"report: {s['report']} (summary {s['report_summary']})")

@@ -10,15 +10,12 @@ with its original timing instead. Prints one summary line at the end (``--json``
 from __future__ import annotations
 
 import argparse
-import csv
-import ipaddress
 import json
 import math
 import signal
 import sys
 import threading
 import time
-import tomllib
 from contextlib import ExitStack
 
 DEFAULT_DATA_PORT = 5000
@@ -110,6 +107,8 @@ def parse_command_port(text: str) -> int | None:
 def load_layout(path: str):
     """The glasses layout (a :class:`vrfighter.sim.constellation.GlassesBody`) from a TOML file
     (``markers_mm``, optional ``body_id``); UsageError naming the file otherwise."""
+    import tomllib
+
     from vrfighter.sim.constellation import ConstellationError, GlassesBody
 
     try:
@@ -172,6 +171,8 @@ class TruthWriter:
     whether the datagram was sent. Readable back as a head-pose track by ``--motion``."""
 
     def __init__(self, path: str, tracker):
+        import csv
+
         from vrfighter.sim.head_motion import HEAD_CSV_COLUMNS
 
         self.columns = ("fr",) + HEAD_CSV_COLUMNS + ("target_x_m", "target_y_m", "target_z_m", "sent")
@@ -209,6 +210,8 @@ def summary_line(stats, mode: str) -> str:
 
 def default_bind(destination: str) -> str:
     """Listen on loopback when the datagrams stay on this host, else on every interface."""
+    import ipaddress
+
     try:
         return "127.0.0.1" if ipaddress.ip_address(destination).is_loopback else "0.0.0.0"
     except ValueError:

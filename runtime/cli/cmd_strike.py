@@ -7,9 +7,7 @@ hands it to :func:`vrfighter.runtime.cli.cmd_motion.register`).
 from __future__ import annotations
 
 import json
-import statistics
 import sys
-import time
 from pathlib import Path
 
 
@@ -34,6 +32,9 @@ def register_strike(motion_sub) -> None:
 
 def run(args) -> int:
     """``vrfighter motion strike``: exit 0, or 2 for bad input."""
+    import statistics
+    import time
+
     import numpy as np
 
     from vrfighter.calibration.library import CHARACTERS_FILE
