@@ -72,7 +72,7 @@ def first_frame(data_dir: Path | None, repeats: int) -> tuple[float | None, dict
     results = []
     with tempfile.TemporaryDirectory(prefix="vrfighter-bench-startup-") as tmp:
         for n in range(repeats + 1):
-            argv = [*command, *data, "run", "--sim", "--headless", "--duration", "2", "--no-report",
+            argv = [*command, *data, "run", "--sim", "--headless", "--duration", "4", "--no-report",
                     "--no-devices", "--json", "--log", str(Path(tmp) / f"s{n}.jsonl")]
             proc = subprocess.run(argv, capture_output=True, text=True, timeout=900, check=False)
             if proc.returncode != 0:

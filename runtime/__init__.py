@@ -1,6 +1,11 @@
-"""The application.
+"""The application, in four parts by what they are:
 
-Owns the command line (`vrfighter ...`), the main loop and its threads, fighter behaviour, the
-supervisor console, the renderer and presenters, the session log, data-directory resolution and
-dataset download, and the benchmark harness. May import every other package.
+- :mod:`.cli`: the command line (`vrfighter ...`): the subcommand table and one thin ``cmd_*``
+  module per subcommand (parse, call the library, print);
+- :mod:`.app`: the application as a library: the session loop and its threads, animator, fighter,
+  command bus, supervisor console, session log and report, search worker, optional devices;
+- :mod:`.render`: the moderngl renderer (scene, views, presenters, window, stills);
+- :mod:`.data`: data-directory resolution, dataset download, cache locations.
+
+May import every other package; nothing outside :mod:`.cli` imports a ``cmd_*`` module.
 """

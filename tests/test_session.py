@@ -339,3 +339,28 @@ def test_wall_mode_starts_the_controller_and_takes_only_its_datagrams(tmp_path, 
     assert stranger_sent or not sys.platform.startswith("linux")      # 127.0.0.2 is loopback on Linux
     if stranger_sent:
         assert stats.rejected_sources >= 1
+
+
+def test_the_summary_times_the_start_up_from_the_process_start(session):
+    """The first rendered frame comes after each set-up step, all counted from the process start."""
+    result, _, _ = session
+    summary = result.summary()
+    steps = summary["startup_s"]
+    assert list(steps) == ["session", "database", "render_ready", "first_frame"]
+    assert summary["first_frame_s"] == steps["first_frame"]
+    assert 0 <= steps["session"] <= steps["database"] <= steps["render_ready"] <= steps["first_frame"]
+
+
+def test_process_age_from_a_proc_file_system(tmp_path):
+    import os
+
+    from vrfighter.runtime.app.startup import process_age
+
+    hz = os.sysconf("SC_CLK_TCK")
+    (tmp_path / "self").mkdir()
+    # field 22 (start time) is 20 fields after the command name, which may hold spaces and parentheses
+    (tmp_path / "self" / "stat").write_text("42 (odd (name) x) S " + " ".join(["0"] * 18) + f" {hz * 100} 0 0\n")
+    (tmp_path / "uptime").write_text("101.50 3.00\n")
+    assert process_age(tmp_path) == pytest.approx(1.5)
+    assert process_age(tmp_path / "missing") is None
+    assert 0 <= process_age() < 3600 * 24 * 365

@@ -2,12 +2,12 @@
 
 No threads, no clock, no I/O: :class:`Animator` owns one :class:`vrfighter.motion.adaptation.Adapter` and
 the placement of the adapter's world in the room, and turns what the behaviour
-(:class:`vrfighter.runtime.fighter.Fighter`) decides into joint positions in the room frame.
+(:class:`vrfighter.runtime.app.fighter.Fighter`) decides into joint positions in the room frame.
 
 Frames (metres, radians, Y up, floor y = 0):
 
 - **room**: the rig's frame (architecture.md).
-- **stage** (W): the adapter's world. ``base`` (a :class:`~vrfighter.runtime.fighter.RootPose`) maps it
+- **stage** (W): the adapter's world. ``base`` (a :class:`~vrfighter.runtime.app.fighter.RootPose`) maps it
   into the room, ``p_room = R_y(base.yaw) p_W + base.position``.
 - the adapter's **root frame** A (floor origin under the pelvis and facing, in W), which the
   strike clips move (a punch steps in). The fighter's actual root in the room is

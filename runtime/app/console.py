@@ -10,7 +10,7 @@
 - :class:`KeyDecoder` splits terminal input into keys (escape sequences whole, across reads);
   :class:`KeyReader` puts the terminal in cbreak mode (no echo, no line buffering; Ctrl-C still
   signals the process, and is also bound to ``quit``), reads keys on a thread and feeds them to a
-  :class:`vrfighter.runtime.commands.CommandBus`; the terminal is restored on :meth:`KeyReader.stop`. When
+  :class:`vrfighter.runtime.app.commands.CommandBus`; the terminal is restored on :meth:`KeyReader.stop`. When
   the input is not a terminal (CI, a pipe, ``--headless`` under a test) it does nothing and
   says why (:attr:`KeyReader.skipped`).
 """
@@ -285,7 +285,7 @@ class KeyReader:
     """Reads keys from a terminal on a thread and queues their commands on ``bus``.
 
     ``fd``: the terminal (default stdin); ``key_map``: terminal sequence -> binding (default
-    :func:`vrfighter.runtime.commands.terminal_key_map` of the rig file's default keys); ``on_key``:
+    :func:`vrfighter.runtime.app.commands.terminal_key_map` of the rig file's default keys); ``on_key``:
     optional callback ``(key, binding or None)`` on the reader thread (e.g. the panel's
     message line for a free key). :meth:`start` returns False, and sets :attr:`skipped`, when
     ``fd`` is not a terminal.

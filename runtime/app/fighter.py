@@ -3,7 +3,7 @@
 Per frame, :meth:`Fighter.update` takes the time ``t`` (seconds), the head (anything with
 ``status`` -- ``tracked`` / ``coasting`` / ``lost``, :class:`vrfighter.rig.head.HeadStatus` or text -- and
 ``target``, room frame, metres; ``None`` counts as lost), the supervisor's commands
-(:class:`vrfighter.runtime.commands.BusCommand`) and whether the current strike's clip has played out; it
+(:class:`vrfighter.runtime.app.commands.BusCommand`) and whether the current strike's clip has played out; it
 returns a :class:`FighterOutput`: the state, the fighter's root pose (floor position and yaw),
 the strike requests started this frame and the events for the session log. No clock, no
 threads, no I/O: the same inputs give the same outputs.

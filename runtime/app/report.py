@@ -160,7 +160,7 @@ class Report:
 
 def write_report(log_path: str | os.PathLike, out_dir: str | os.PathLike) -> Report:
     """Read the log, write ``summary.json``, ``strikes.csv`` and the PNGs into ``out_dir``.
-    Raises :class:`~vrfighter.runtime.sessionlog.SessionLogError` for an unreadable log."""
+    Raises :class:`~vrfighter.runtime.app.sessionlog.SessionLogError` for an unreadable log."""
     contents = read_log(log_path)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,7 @@
 """The retrieval worker: strike searches in their own thread, the newest request wins.
 
 The frame loop :meth:`SearchWorker.submit`\\ s a job (the behaviour's strike request and the
-:class:`vrfighter.runtime.animator.Snapshot` it starts from) and, each frame, :meth:`SearchWorker.poll`\\ s
+:class:`vrfighter.runtime.app.animator.Snapshot` it starts from) and, each frame, :meth:`SearchWorker.poll`\\ s
 for finished ones; it never waits. One slot: a job submitted while another waits replaces it
 (the replaced one comes back as ``superseded``), so a burst of commands searches only for the
 last. The search itself is :meth:`vrfighter.motion.retrieval.Retriever.search`, followed by an optional
@@ -21,7 +21,7 @@ from typing import Any, Callable
 
 @dataclass(frozen=True)
 class SearchJob:
-    """``request``: a :class:`vrfighter.runtime.fighter.StrikeRequest`; ``snapshot``: the pose it starts
+    """``request``: a :class:`vrfighter.runtime.app.fighter.StrikeRequest`; ``snapshot``: the pose it starts
     from; ``character``: a :class:`vrfighter.motion.characters.Character`; ``target``: in the snapshot's root
     frame (m); ``submitted``: monotonic seconds."""
 

@@ -13,16 +13,16 @@ Threads::
   loopback port, with :class:`vrfighter.sim.tracker.SimTracker` sending real DTrack datagrams to it from
   its own thread, exactly as the wall's controller would); each frame takes the newest datagram.
 - **head**: :class:`vrfighter.rig.head.HeadTracker` (markers -> filtered head target, eyes).
-- **behaviour**: :class:`vrfighter.runtime.fighter.Fighter` (guard, step, turn, strike, recover, hold).
-- **retrieval**: :class:`vrfighter.runtime.search_worker.SearchWorker` runs
+- **behaviour**: :class:`vrfighter.runtime.app.fighter.Fighter` (guard, step, turn, strike, recover, hold).
+- **retrieval**: :class:`vrfighter.runtime.app.search_worker.SearchWorker` runs
   :meth:`vrfighter.motion.retrieval.Retriever.search` for each strike request; the strike starts in the
   first frame after its selection is back (one frame after the command, the search taking a
   couple of milliseconds).
-- **adaptation**: :class:`vrfighter.runtime.animator.Animator` (one :class:`vrfighter.motion.adaptation.Adapter`
+- **adaptation**: :class:`vrfighter.runtime.app.animator.Animator` (one :class:`vrfighter.motion.adaptation.Adapter`
   placed in the room).
 - **render**: :class:`vrfighter.runtime.render.live.LiveRenderer` into the window, or offscreen headless
   (``render=False``: not at all).
-- **log**: :class:`vrfighter.runtime.sessionlog.SessionLog` (every event of the module docstring there,
+- **log**: :class:`vrfighter.runtime.app.sessionlog.SessionLog` (every event of the module docstring there,
   one frame row per frame with its stage timings).
 
 Pacing. In a window the swap (vsync) paces the loop. Headless, a clock does, at the display
@@ -385,7 +385,6 @@ class Session:
             self.worker = SearchWorker(self.retriever.search, clock=self.clock,
                                        prepare=lambda sel, job: animator.prepare(sel, db, job.request.character)).start()
             self._threads.append(self.worker)
-            self._start_warm_up()
             now = lambda: self.clock() - self.t0  # noqa: E731
             self.bus = CommandBus(now, ScriptScheduler(script) if script else None)
             restore.append(self._install_signals())
@@ -672,6 +671,9 @@ class Session:
                 f = self.clock()
                 if k == 0:
                     self.startup.mark("first_frame")
+                    # the clips' preparation is for the strikes to come, not for the first frame:
+                    # started earlier it takes the CPU from the render set-up (~0.3 s later frame)
+                    self._start_warm_up()
                 # ---- log
                 stage = {"tracker_ms": (b - a) * 1e3, "head_ms": (c - b) * 1e3, "behaviour_ms": (d - c) * 1e3,
                          "adapt_ms": (e - d) * 1e3, "render_ms": (f - e) * 1e3}

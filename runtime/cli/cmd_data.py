@@ -1,9 +1,9 @@
 """``vrfighter data``: where the motion-capture data is, and downloading it.
 
 - ``vrfighter data where [--json]``: the data directory the other commands would use, the rule
-  that chose it (see :mod:`vrfighter.runtime.datadir`) and how much of each dataset it holds.
+  that chose it (see :mod:`vrfighter.runtime.data.datadir`) and how much of each dataset it holds.
 - ``vrfighter data fetch [--dest DIR] [--mirror URL] [--only DATASET ...] [--json]``: download
-  the manifest's files (:func:`vrfighter.runtime.datasets.fetch`). The destination is ``--dest``, else the
+  the manifest's files (:func:`vrfighter.runtime.data.datasets.fetch`). The destination is ``--dest``, else the
   top-level ``--data`` when given, else the user cache directory (the last rule of the data
   directory resolution, so later commands find the files without options).
 - ``vrfighter data survey [--json]``: load every take and list its frames, rate, duration and

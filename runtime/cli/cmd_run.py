@@ -12,7 +12,7 @@ loopback. Without a display (no ``DISPLAY``/``WAYLAND_DISPLAY``) ``--sim`` runs 
 20 s session with the shipped demo command script (``runtime/app/scripts/demo.txt``) unless
 ``--commands``/``--duration`` say otherwise, rendered offscreen. At the end the session log is
 summarised by ``vrfighter report`` into ``--report DIR`` (default: beside the log) and the
-summary is printed. See :mod:`vrfighter.runtime.session` for the threads and the frame loop.
+summary is printed. See :mod:`vrfighter.runtime.app.session` for the threads and the frame loop.
 
 Exit codes: 0 the session ran (whatever happened in it), 2 bad options or data, 1 a device or
 socket could not be opened.
