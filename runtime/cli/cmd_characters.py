@@ -6,7 +6,6 @@ import json
 import sys
 
 
-
 def register(sub) -> None:
     """Add ``characters`` to the subcommand parser ``sub``."""
     parser = sub.add_parser("characters", help="list the character library (heights, segment lengths)")

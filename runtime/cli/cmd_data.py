@@ -21,7 +21,6 @@ import sys
 from pathlib import Path
 
 
-
 def register(subparsers) -> None:
     """Add ``data where``, ``data fetch`` and ``data survey`` to the top-level subcommands."""
     parser = subparsers.add_parser(
@@ -168,7 +167,6 @@ def survey(data_dir: Path) -> dict:
             entry["body_map_error"] = str(err)
         takes.append(entry)
     return {"takes": takes, "errors": errors}
-
 
 
 def run_survey(args: argparse.Namespace) -> int:

@@ -1,4 +1,6 @@
-"""`vrfighter motion info|export`: look inside a motion-capture file, or export joint positions."""
+"""`vrfighter motion info|export|retarget|strike`: look inside a motion-capture file, export joint
+positions, replay a take on a character, or retrieve and adapt one strike (``strike`` is
+:mod:`vrfighter.runtime.cli.cmd_strike`)."""
 
 from __future__ import annotations
 

@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 
 
-
 def register(sub) -> None:
     """Add ``report`` to the subcommand parser ``sub``."""
     parser = sub.add_parser("report", help="summarize a session log: summary.json, strikes.csv and PNG pictures")

@@ -31,7 +31,6 @@ def register(sub) -> None:
     show.set_defaults(func=run_show)
 
 
-
 def summary(rig) -> dict:
     """A JSON-able overview of a loaded rig (what `rig check` prints)."""
     import numpy as np

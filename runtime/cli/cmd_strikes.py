@@ -26,7 +26,6 @@ import sys
 from pathlib import Path
 
 
-
 def register(sub) -> None:
     """Add ``strikes`` to the top-level subcommand parser ``sub``."""
     parser = sub.add_parser(
