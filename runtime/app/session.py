@@ -13,16 +13,16 @@ Threads::
   loopback port, with :class:`vrfighter.sim.tracker.SimTracker` sending real DTrack datagrams to it from
   its own thread, exactly as the wall's controller would); each frame takes the newest datagram.
 - **head**: :class:`vrfighter.rig.head.HeadTracker` (markers -> filtered head target, eyes).
-- **behaviour**: :class:`vrfighter.runtime.fighter.Fighter` (guard, step, turn, strike, recover, hold).
-- **retrieval**: :class:`vrfighter.runtime.search_worker.SearchWorker` runs
+- **behaviour**: :class:`vrfighter.runtime.app.fighter.Fighter` (guard, step, turn, strike, recover, hold).
+- **retrieval**: :class:`vrfighter.runtime.app.search_worker.SearchWorker` runs
   :meth:`vrfighter.motion.retrieval.Retriever.search` for each strike request; the strike starts in the
   first frame after its selection is back (one frame after the command, the search taking a
   couple of milliseconds).
-- **adaptation**: :class:`vrfighter.runtime.animator.Animator` (one :class:`vrfighter.motion.adaptation.Adapter`
+- **adaptation**: :class:`vrfighter.runtime.app.animator.Animator` (one :class:`vrfighter.motion.adaptation.Adapter`
   placed in the room).
 - **render**: :class:`vrfighter.runtime.render.live.LiveRenderer` into the window, or offscreen headless
   (``render=False``: not at all).
-- **log**: :class:`vrfighter.runtime.sessionlog.SessionLog` (every event of the module docstring there,
+- **log**: :class:`vrfighter.runtime.app.sessionlog.SessionLog` (every event of the module docstring there,
   one frame row per frame with its stage timings).
 
 Pacing. In a window the swap (vsync) paces the loop. Headless, a clock does, at the display
@@ -57,6 +57,7 @@ import numpy as np
 from .commands import CommandBus, ScriptScheduler, load_script, parse_script
 from .fighter import Fighter, FighterParams, FighterState
 from .sessionlog import SessionLog, make_header
+from .startup import StartupMarks
 
 log = logging.getLogger("vrfighter.session")
 
@@ -122,6 +123,7 @@ class SessionResult:
     command_latency_frames: list[int] = field(default_factory=list)
     render: str = ""
     errors: list[str] = field(default_factory=list)
+    startup: dict[str, float] = field(default_factory=dict)
 
     def summary(self) -> dict:
         def med(v):
@@ -137,7 +139,8 @@ class SessionResult:
                 "tracker_to_frame_ms_median": med(self.latency_ms),
                 "stages_ms_median": {k: med(v) for k, v in self.timings.items()},
                 "command_to_strike_frames_max": max(self.command_latency_frames, default=None),
-                "render": self.render, "errors": self.errors}
+                "render": self.render, "errors": self.errors,
+                "first_frame_s": self.startup.get("first_frame"), "startup_s": dict(self.startup)}
 
 
 class SessionError(RuntimeError):
@@ -187,6 +190,7 @@ class Session:
         self._stop = threading.Event()
         self.stop_reason = ""
         self._threads: list = []
+        self.startup = StartupMarks()   # seconds from the process start to each step of the set-up
 
     def stop(self, reason: str = "stopped") -> None:
         if not self._stop.is_set():
@@ -202,8 +206,8 @@ class Session:
         from vrfighter.motion.retrieval import Retriever
         from vrfighter.rig.rigfile import RigFileError, load_rig, resolve_rig_path
 
-        from .cmd_db import default_cache_path
-        from .datadir import DataDirError, resolve_data_dir
+        from vrfighter.runtime.data.cache import default_cache_path
+        from vrfighter.runtime.data.datadir import DataDirError, resolve_data_dir
 
         o = self.options
         try:
@@ -232,6 +236,7 @@ class Session:
             self.db = open_database(data.path, cache, write_errors="warn")
         except Exception as err:   # noqa: BLE001 - any failure to build is a start-up error
             raise SessionError(f"motion database of {data.path}: {err}") from None
+        self.startup.mark("database")
         if not self.db.clips:
             raise SessionError(f"no strike clips in {data.path}")
         self.retriever = Retriever(self.db, self.characters)
@@ -355,6 +360,7 @@ class Session:
             raise SessionError(f"--mode {o.mode!r}: expected follow or fixed")
         if o.duration_s is not None and not (o.duration_s > 0 and math.isfinite(o.duration_s)):
             raise SessionError(f"--duration {o.duration_s}: expected a positive number of seconds")
+        self.startup.mark("session")
         self._load()
         script = self._script()
         self.rate_hz = float(self.rig.display.refresh_hz)
@@ -379,12 +385,12 @@ class Session:
             self.worker = SearchWorker(self.retriever.search, clock=self.clock,
                                        prepare=lambda sel, job: animator.prepare(sel, db, job.request.character)).start()
             self._threads.append(self.worker)
-            self._start_warm_up()
             now = lambda: self.clock() - self.t0  # noqa: E731
             self.bus = CommandBus(now, ScriptScheduler(script) if script else None)
             restore.append(self._install_signals())
             self._start_inputs(restore)
             renderer, window = self._start_render(errors)
+            self.startup.mark("render_ready")
             self.window = window
             # a full collection over the database, the retriever and the bodies stalls a frame for
             # 30-50 ms: what exists now lives as long as the session, keep the collector off it
@@ -454,7 +460,7 @@ class Session:
         self.trigger = None
         if o.devices:
             try:
-                from .cmd_devices import absent_line, open_optional_devices
+                from .devices import absent_line, open_optional_devices
                 devices = open_optional_devices(self.rig)
                 restore.append(devices.close)
                 self.devices = devices
@@ -474,28 +480,28 @@ class Session:
         if not o.render:
             self.render_info = "none (--no-render)"
             return None, None
-        from .render.live import LiveRenderer
+        from vrfighter.runtime.render.live import LiveRenderer
         stereo = o.stereo or self.rig.display.stereo
         view = o.view or ("operator" if o.sim and not o.headless else "wall")
         colours = {n: tuple(c.colour) for n, c in self.characters.items()}
         try:
             if o.headless:
-                from .render.context import create_headless_context
-                from .render.presenters import DISPLAY_ONLY_MODES
+                from vrfighter.runtime.render.context import create_headless_context
+                from vrfighter.runtime.render.presenters import DISPLAY_ONLY_MODES
                 if stereo in DISPLAY_ONLY_MODES:
                     errors.append(f"stereo {stereo!r} needs a display; headless renders mono")
                     stereo = "mono"
                 ctx = create_headless_context()
                 eye = None
                 if view == "wall":
-                    from .render.live import headless_eye_size
+                    from vrfighter.runtime.render.live import headless_eye_size
                     eye = headless_eye_size(self.rig.screens[0], o.eye_width_px)
                 renderer = LiveRenderer(ctx, self.rig.screens, stereo=stereo, view=view, eye_size=eye,
                                         colours=colours, ipd=self.rig.glasses.ipd_m,
                                         swap_eyes=self.rig.display.swap_eyes)
                 self.render_info = f"offscreen ({stereo}, {view} view, {renderer.target.size[0]}x{renderer.target.size[1]})"
                 return renderer, None
-            from .render.context import open_display
+            from vrfighter.runtime.render.context import open_display
             screen = self.rig.screens[0]
             size = (1280, 720) if view == "operator" else tuple(int(v) for v in screen.pixels)
             emitter = getattr(self.devices, "emitter", None)
@@ -518,8 +524,8 @@ class Session:
     # ------------------------------------------------------------------------------ frame loop
     def _loop(self, slog: SessionLog, renderer, window, errors: list[str]) -> SessionResult:
         from .console import StatusBoard
-        from .render.hud import HudState
-        from .render.live import eyes_or_rest
+        from vrfighter.runtime.render.hud import HudState
+        from vrfighter.runtime.render.live import eyes_or_rest
         from .search_worker import SearchJob
 
         o = self.options
@@ -663,6 +669,11 @@ class Session:
                         if len(errors) < 20:
                             errors.append(f"render t={t:.3f}: {err}")
                 f = self.clock()
+                if k == 0:
+                    self.startup.mark("first_frame")
+                    # the clips' preparation is for the strikes to come, not for the first frame:
+                    # started earlier it takes the CPU from the render set-up (~0.3 s later frame)
+                    self._start_warm_up()
                 # ---- log
                 stage = {"tracker_ms": (b - a) * 1e3, "head_ms": (c - b) * 1e3, "behaviour_ms": (d - c) * 1e3,
                          "adapt_ms": (e - d) * 1e3, "render_ms": (f - e) * 1e3}
@@ -689,7 +700,7 @@ class Session:
         duration = self.clock() - self.t0
         return SessionResult(slog.path, k, duration, counts["strikes"], counts["hits"], counts["misses"],
                              self.stop_reason or "stopped", timings, frame_ms, latency_ms, cmd_latency,
-                             getattr(self, "render_info", ""), errors)
+                             getattr(self, "render_info", ""), errors, dict(self.startup.marks))
 
     def _trigger_rows(self, trigger) -> dict:
         """``{"triggers": [[event, code, requested_t, sent_t, error], ...]}`` for the markers the
@@ -770,7 +781,7 @@ class Session:
             pass
 
     def _window_events(self, window, renderer) -> None:
-        from .render.window import CloseEvent, KeyEvent
+        from vrfighter.runtime.render.window import CloseEvent, KeyEvent
         for ev in window.poll_events():
             if isinstance(ev, CloseEvent):
                 self.stop("window closed")

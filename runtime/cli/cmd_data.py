@@ -1,9 +1,9 @@
 """``vrfighter data``: where the motion-capture data is, and downloading it.
 
 - ``vrfighter data where [--json]``: the data directory the other commands would use, the rule
-  that chose it (see :mod:`vrfighter.runtime.datadir`) and how much of each dataset it holds.
+  that chose it (see :mod:`vrfighter.runtime.data.datadir`) and how much of each dataset it holds.
 - ``vrfighter data fetch [--dest DIR] [--mirror URL] [--only DATASET ...] [--json]``: download
-  the manifest's files (:func:`vrfighter.runtime.datasets.fetch`). The destination is ``--dest``, else the
+  the manifest's files (:func:`vrfighter.runtime.data.datasets.fetch`). The destination is ``--dest``, else the
   top-level ``--data`` when given, else the user cache directory (the last rule of the data
   directory resolution, so later commands find the files without options).
 - ``vrfighter data survey [--json]``: load every take and list its frames, rate, duration and
@@ -20,16 +20,9 @@ import json
 import sys
 from pathlib import Path
 
-from vrfighter.motion.bodymap import find_body_map
-from vrfighter.motion.errors import BodyMapError, MotionFormatError
-from vrfighter.motion.io import FORMATS, load_motion
-from vrfighter.motion.morphology import measure
-
-from . import datadir, datasets
-
 
 def register(subparsers) -> None:
-    """Add ``data where`` and ``data fetch`` to the top-level subcommands."""
+    """Add ``data where``, ``data fetch`` and ``data survey`` to the top-level subcommands."""
     parser = subparsers.add_parser(
         "data", help="find or download the motion-capture data",
         description="Find or download the motion-capture data files.")
@@ -51,7 +44,7 @@ def register(subparsers) -> None:
                     "complete are skipped. Exit code 1 if any file failed.")
     fetch.add_argument("--dest", metavar="DIR",
                        help="where to put the files (default: --data if given, else the user "
-                            f"cache, {datadir.user_cache_dir()})")
+                            "cache, which `vrfighter data where` shows when nothing else is set)")
     fetch.add_argument("--mirror", metavar="URL",
                        help="fetch every file from URL/<relative path> instead of its public "
                             "source (http(s) URL, file:// URL or a local folder)")
@@ -80,6 +73,8 @@ def _error(message: str) -> int:
 
 def run_where(args: argparse.Namespace) -> int:
     """Print the resolved data directory, its rule and its contents."""
+    from vrfighter.runtime.data import datadir, datasets
+
     try:
         resolved = datadir.resolve_data_dir(getattr(args, "data", None))
         manifest = datasets.load_manifest()
@@ -109,6 +104,8 @@ def run_where(args: argparse.Namespace) -> int:
 
 def run_fetch(args: argparse.Namespace) -> int:
     """Download the manifest's files into the destination and print the report."""
+    from vrfighter.runtime.data import datadir, datasets
+
     try:
         manifest = datasets.load_manifest(args.manifest)
         if args.only:
@@ -139,12 +136,19 @@ def run_fetch(args: argparse.Namespace) -> int:
 
 def motion_files(data_dir: Path) -> list[Path]:
     """Every take under ``data_dir`` (.bvh and .amc; ASF skeletons are read with their AMC)."""
+    from vrfighter.motion.io import FORMATS
+
     return sorted(p for p in data_dir.rglob("*")
                   if p.is_file() and p.suffix.lower() in FORMATS and p.suffix.lower() != ".asf")
 
 
 def survey(data_dir: Path) -> dict:
     """Load every take; returns ``{"takes": [...], "errors": [...]}`` with per-take facts in metres."""
+    from vrfighter.motion.bodymap import find_body_map
+    from vrfighter.motion.errors import BodyMapError, MotionFormatError
+    from vrfighter.motion.io import load_motion
+    from vrfighter.motion.morphology import measure
+
     takes, errors = [], []
     for path in motion_files(data_dir):
         rel = str(path.relative_to(data_dir))
@@ -165,9 +169,10 @@ def survey(data_dir: Path) -> dict:
     return {"takes": takes, "errors": errors}
 
 
-
 def run_survey(args: argparse.Namespace) -> int:
     """Print what every take is (frames, rate, size); bad files are reported and skipped."""
+    from vrfighter.runtime.data import datadir
+
     try:
         data = datadir.resolve_data_dir(getattr(args, "data", None))
     except datadir.DataDirError as err:

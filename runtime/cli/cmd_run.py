@@ -9,10 +9,10 @@ On the wall (``--rig wall``): the real tracker's datagrams on the rig's port, th
 renderer full screen, the supervisor's keys on this terminal and in the window. ``--sim`` is the
 laptop mode (default rig ``laptop``): a simulated tracker sends real DTrack datagrams over UDP
 loopback. Without a display (no ``DISPLAY``/``WAYLAND_DISPLAY``) ``--sim`` runs headless: a
-20 s session with the shipped demo command script (``runtime/scripts/demo.txt``) unless
+20 s session with the shipped demo command script (``runtime/app/scripts/demo.txt``) unless
 ``--commands``/``--duration`` say otherwise, rendered offscreen. At the end the session log is
 summarised by ``vrfighter report`` into ``--report DIR`` (default: beside the log) and the
-summary is printed. See :mod:`vrfighter.runtime.session` for the threads and the frame loop.
+summary is printed. See :mod:`vrfighter.runtime.app.session` for the threads and the frame loop.
 
 Exit codes: 0 the session ran (whatever happened in it), 2 bad options or data, 1 a device or
 socket could not be opened.
@@ -21,12 +21,10 @@ socket could not be opened.
 from __future__ import annotations
 
 import json
-import logging
 import os
 import sys
 from pathlib import Path
 
-DEMO_SCRIPT = Path(__file__).with_name("scripts") / "demo.txt"
 DEMO_DURATION_S = 20.0
 
 
@@ -67,9 +65,10 @@ def has_display(env=os.environ) -> bool:
 
 
 def options_from_args(args, env=os.environ):
-    """:class:`vrfighter.runtime.session.SessionOptions` from the command line (the display decides the
+    """:class:`vrfighter.runtime.app.session.SessionOptions` from the command line (the display decides the
     headless demo defaults)."""
-    from .session import SessionOptions
+    from vrfighter.runtime.app.commands import DEMO_SCRIPT
+    from vrfighter.runtime.app.session import SessionOptions
 
     headless = bool(args.headless or args.no_render or not has_display(env))
     commands, duration = args.commands, args.duration
@@ -85,7 +84,7 @@ def options_from_args(args, env=os.environ):
 
 def _fetch_if_missing(args) -> int | None:
     """A fresh machine: fill the user cache from the datasets' public sources first."""
-    from .datadir import DataDirError, resolve_data_dir
+    from vrfighter.runtime.data.datadir import DataDirError, resolve_data_dir
     try:
         data = resolve_data_dir(getattr(args, "data", None))
     except DataDirError as err:
@@ -96,7 +95,7 @@ def _fetch_if_missing(args) -> int | None:
     if getattr(args, "no_fetch", False) or not args.sim:
         print(f"error: {data.describe()}", file=sys.stderr)
         return 2
-    from .datasets import fetch, load_manifest
+    from vrfighter.runtime.data.datasets import fetch, load_manifest
     print(f"no motion-capture data yet; downloading the default datasets into {data.path}", file=sys.stderr)
     report = fetch(load_manifest(), data.path, progress=not args.json)
     print(report.summary(), file=sys.stderr)
@@ -104,8 +103,10 @@ def _fetch_if_missing(args) -> int | None:
 
 
 def run(args) -> int:
-    from .commands import ScriptError
-    from .session import Session, SessionError
+    from vrfighter.runtime.app.commands import ScriptError
+    from vrfighter.runtime.app.session import Session, SessionError
+
+    import logging
 
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     code = _fetch_if_missing(args)
@@ -129,7 +130,7 @@ def run(args) -> int:
         return 130
     summary = result.summary()
     if not args.no_report:
-        from .report import write_report
+        from vrfighter.runtime.app.report import write_report
         out_dir = Path(args.report) if args.report else result.log_path.with_suffix("")
         try:
             report = write_report(result.log_path, out_dir)
@@ -154,6 +155,15 @@ def _error_text(s: dict) -> str:
     return f"; hit error median {e['median'] * 100:.1f} cm, max {e['max'] * 100:.1f} cm"
 
 
+def _startup_text(s: dict) -> str:
+    """``first frame 1.23 s after the process started (session 0.3, database 0.9, ...)``."""
+    marks = s.get("startup_s") or {}
+    if s.get("first_frame_s") is None:
+        return "first frame: none"
+    steps = ", ".join(f"{k.replace('_', ' ')} {v:.2f}" for k, v in marks.items() if k != "first_frame")
+    return f"first frame {s['first_frame_s']:.2f} s after the process started ({steps} s)"
+
+
 def format_summary(s: dict) -> str:
     """The end-of-session lines a supervisor reads."""
     lines = [f"session: {s['frames']} frames in {s['duration_s']:.1f} s (stopped: {s['stop']}); "
@@ -161,6 +171,7 @@ def format_summary(s: dict) -> str:
              f"strikes {s['strikes']}: {s['hits']} hits, {s['misses']} misses" + _error_text(s),
              f"frame time median {s['frame_ms_median']} ms, p99 {s['frame_ms_p99']} ms, max {s['frame_ms_max']} ms; "
              f"tracker-to-frame {s['tracker_to_frame_ms_median']} ms median",
+             _startup_text(s),
              f"log: {s['log']}"]
     if s.get("report"):
         lines.append(f"report: {s['report']} (summary {s['report_summary']})")
