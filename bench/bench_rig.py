@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from vrfighter.rig.geometry import kabsch
-from vrfighter.rig.head import HeadSolver, HeadTracker, kabsch_small
+from vrfighter.geom.fit import kabsch
+from vrfighter.geom.fit_unrolled import kabsch_small
+from vrfighter.rig.head import HeadSolver, HeadTracker
 from vrfighter.rig.projection import off_axis
 from vrfighter.rig.rigfile import load_rig
 

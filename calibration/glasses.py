@@ -23,7 +23,9 @@ from typing import Sequence
 
 import numpy as np
 
-from vrfighter.rig.geometry import RigidTransform, kabsch, nearest_rotation
+from vrfighter.geom.fit import kabsch
+from vrfighter.geom.rotation import nearest_rotation
+from vrfighter.rig.geometry import RigidTransform
 from vrfighter.rig.head import MarkerMatcher
 
 from .errors import CalibrationError

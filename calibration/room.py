@@ -21,7 +21,8 @@ from typing import Sequence
 
 import numpy as np
 
-from vrfighter.rig.geometry import RigidTransform, fit_residuals, kabsch
+from vrfighter.geom.fit import fit_residuals, kabsch
+from vrfighter.rig.geometry import RigidTransform
 from vrfighter.rig.rigfile import MODE_UP
 
 from .errors import CalibrationError

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vrfighter.rig.geometry import fit_plane
+from vrfighter.geom.fit import fit_plane
 
 from .errors import CalibrationError
 

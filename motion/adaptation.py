@@ -50,6 +50,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vrfighter.geom.mat3 import mm, mtm, mtv, mv, transpose
+from vrfighter.geom.rotation import axis_angle
+from vrfighter.geom.smooth import smoothstep
+from vrfighter.geom.vec3 import cross, dot, norm, sub, unit
+
 from . import ik
 from .characters import Character, build_skeleton
 from .mirep import MIClip, PoseDecoder, _limb_joints, canonical_targets, decode, layout_of, pack
@@ -160,14 +165,14 @@ def _fill_missing(row: list) -> None:
             i = ROW_LIMB + 3 * s
             n = row[i:i + 3]
             m = middle_direction(s, n, row[ROW_SWIVEL + s])
-            u = _unit(n)
+            u = unit(n)
             if u is not None and m is not None:
-                length = min(ik.norm(n), 1.0)
+                length = min(norm(n), 1.0)
                 a, b = _ARM_UPPER, 1.0 - _ARM_UPPER
                 c = max(-1.0, min(1.0, (a * a + length * length - b * b) / (2 * a * length))) if length > 1e-9 else 1.0
                 sn = math.sqrt(1.0 - c * c)
                 mid = (a * c * u[0] + a * sn * m[0], a * c * u[1] + a * sn * m[1], a * c * u[2] + a * sn * m[2])
-                d = _unit((u[0] * length - mid[0], u[1] * length - mid[1], u[2] * length - mid[2]))
+                d = unit((u[0] * length - mid[0], u[1] * length - mid[1], u[2] * length - mid[2]))
                 if d is not None:
                     row[h:h + 3] = d
         t, f = ROW_TOE + 3 * s, ROW_FOOT + 3 * s
@@ -176,7 +181,7 @@ def _fill_missing(row: list) -> None:
     h = ROW_HEAD_TOP
     if row[h] * row[h] + row[h + 1] * row[h + 1] + row[h + 2] * row[h + 2] < 0.25:
         k = 21 + 3 * CHAIN_VERTICES + 3 * (CHAIN_VERTICES - 2)
-        d = _unit((row[k + 3] - row[k], row[k + 4] - row[k + 1], row[k + 5] - row[k + 2]))
+        d = unit((row[k + 3] - row[k], row[k + 4] - row[k + 1], row[k + 5] - row[k + 2]))
         row[h:h + 3] = d if d is not None else (0.0, 1.0, 0.0)
 
 
@@ -280,12 +285,7 @@ def _basis(u, primary, fallback):
         n = math.sqrt(px * px + py * py + pz * pz)
     n = n if n > 1e-12 else 1e-12
     r = (px / n, py / n, pz / n)
-    return r, ik.cross(u, r)
-
-
-def _unit(v):
-    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    return (v[0] / n, v[1] / n, v[2] / n) if n > 1e-12 else None
+    return r, cross(u, r)
 
 
 def _mid(k, x, y, z, swivel):
@@ -476,14 +476,6 @@ def _swivel_trust(a: float, b: float, x: float, y: float, z: float) -> float:
     if c * c <= _TRUST_COS2:       # the cheap test first: bent enough
         return 1.0
     return _sqrt(1.0 - c * c) / SWIVEL_TRUST_SINE if -1.0 < c < 1.0 else 0.0
-
-
-def _smooth(u: float) -> float:
-    if u <= 0.0:
-        return 0.0
-    if u >= 1.0:
-        return 1.0
-    return u * u * (3.0 - 2.0 * u)
 
 
 def root_axes(m) -> tuple[float, float]:
@@ -688,7 +680,7 @@ class _Layer:
         row, mids = self._raw(f)
         if self.overlap and f < self.overlap:     # the wrap: the overlap's end fades into the start
             a, ma = self._raw(min(f + self.period, float(self.last)))
-            row, mids = _blend(a, row, _smooth(f / self.overlap), ma, mids)
+            row, mids = _blend(a, row, smoothstep(f / self.overlap), ma, mids)
         m = self.yaw
         ax, az = self.anchor_src
         dx, dy, dz = (row[0] - ax) * ls, row[1] * ls, (row[2] - az) * ls
@@ -851,7 +843,7 @@ class Adapter:
         row = self.guard_rows[0]
         g = root_axes(row[3:12])
         # R = yaw(facing) @ yaw(g)^T: the guard's root frame onto the wanted one
-        r = ik.mm(_yaw(*facing), _transpose(_yaw(*g)))
+        r = mm(_yaw(*facing), transpose(_yaw(*g)))
         return _Layer(self.guard_rows, self.guard_fps, 0, r, anchor_src or (row[0], row[2]), tuple(origin),
                       [(True, True)] * len(self.guard_rows), loop=True, mids=self._guard_mids)
 
@@ -953,7 +945,7 @@ class Adapter:
         theta, x0, z0 = (fit.theta, fit.x0, fit.z0) if hasattr(fit, "theta") else fit
         c, s = math.cos(theta), math.sin(theta)
         local = (f[1], 0.0, -f[0], 0.0, 1.0, 0.0, f[0], 0.0, f[1])     # world -> clip start root frame
-        r = ik.mm(_yaw(*g), ik.mm((c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c), local))
+        r = mm(_yaw(*g), mm((c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c), local))
         wx, wz = ox + g[1] * x0 + g[0] * z0, oz - g[0] * x0 + g[1] * z0
         layer = _Layer(rows, clip.fps, start_frame, r, (row_s[0], row_s[2]), (wx, wz), prepared.contacts,
                        mids=prepared.mids)
@@ -965,7 +957,7 @@ class Adapter:
         # frame is the clip's own) and for the offset d to be covered at a plausible speed:
         # a clip whose hit comes sooner plays slower until it
         clip_time = (hit_frame - start_frame) / clip.fps
-        d = ik.norm(ik.sub(target, self._hit_point(st, layer, self.body)))
+        d = norm(sub(target, self._hit_point(st, layer, self.body)))
         st.t0 = self.time
         st.approach = max(clip_time, self.blend_in + APPROACH_MARGIN_S, MIN_APPROACH_S, d / CORRECTION_SPEED)
         if prepared.path is not None and self._last_pos is not None:
@@ -1074,7 +1066,7 @@ class Adapter:
             for k in range(4):
                 i, sw = ROW_LIMB + 3 * k, ROW_SWIVEL + k
                 mo, ms = middle_direction(k, out[i:i + 3], out[sw]), middle_direction(k, src[i:i + 3], src[sw])
-                self._offset_mid.append(None if mo is None or ms is None else ik.sub(mo, ms))
+                self._offset_mid.append(None if mo is None or ms is None else sub(mo, ms))
             self._fade, self._fade_time = 0.0, duration
             self._fade_turn = [None] * 4
         else:
@@ -1097,7 +1089,7 @@ class Adapter:
                 continue
             m = (m[0] + dm[0], m[1] + dm[1], m[2] + dm[2])
             a, b = body.limb_a[k], body.limb_b[k]
-            r = _smooth(_swivel_trust(a, b, x, y, z))
+            r = smoothstep(_swivel_trust(a, b, x, y, z))
             mp = self._last_mid(k) if r < 1.0 and last is not None else None
             if mp is not None:      # a straight source limb's swivel is noise (see _apply_limb)
                 mp = _carry(last[i:i + 3], old[i:i + 3], mp)
@@ -1266,7 +1258,7 @@ class Adapter:
         if u <= 0.0:
             return start
         from .characters import morph as morph_character
-        alpha = _smooth(u)
+        alpha = smoothstep(u)
         return start.between(end, alpha, morph_character(start.character, end.character, alpha))
 
     # ------------------------------------------------------------------ the frame
@@ -1300,7 +1292,7 @@ class Adapter:
         # 1. sample and blend
         src, src_m = layer.sample_mids(ls)
         if self._prev is not None and self._fade < 1.0:
-            row, row_m = self._crossfade(*self._prev.sample_mids(ls), src, src_m, _smooth(self._fade))
+            row, row_m = self._crossfade(*self._prev.sample_mids(ls), src, src_m, smoothstep(self._fade))
         else:
             self._prev = None
             row, row_m = src, src_m
@@ -1352,7 +1344,7 @@ class Adapter:
         if hit_now:
             st.hit_done = True
             st.hit_groups = groups
-            err = ik.norm(ik.sub(effector, st.target))
+            err = norm(sub(effector, st.target))
             self.hits.append(HitEvent(self.time, st.target, effector, err, reached, groups))
         state = "idle" if st is None else "strike"
         pose = Pose(pos, row, body, self.time, state, effector, target, hit_now, reached, groups)
@@ -1375,8 +1367,8 @@ class Adapter:
         f = layer.frame
         fps = layer.fps
         if not st.hit_done:
-            return _smooth((self.time - st.t0) / st.approach)
-        return 1.0 - _smooth((f - st.hit_frame) / (RECOVERY_S * fps))
+            return smoothstep((self.time - st.t0) / st.approach)
+        return 1.0 - smoothstep((f - st.hit_frame) / (RECOVERY_S * fps))
 
     def _hit_point(self, st: _Strike, layer: _Layer, body: Body):
         if st.p_hit is None or st.p_hit_ls != body.leg_scale:
@@ -1403,23 +1395,23 @@ class Adapter:
         reached, the stretch alone must not call for the body groups."""
         ph = self._hit_point(st, layer, body)
         rh = st.root_hit
-        u1, u2 = ik.sub(ph, rh), ik.sub(st.target, rh)
-        n1, n2 = ik.norm(u1), ik.norm(u2)
+        u1, u2 = sub(ph, rh), sub(st.target, rh)
+        n1, n2 = norm(u1), norm(u2)
         sx, sz = self._shift
         r = pos[body.limb_roots[st.limb]]
         r = (r[0], r[1] + drop, r[2])
-        v = ik.sub(p, r)
+        v = sub(p, r)
         if n1 < 1e-9 or n2 < 1e-9:
-            d = ik.sub(st.target, ph)
+            d = sub(st.target, ph)
             return (p[0] + w * (d[0] - sx), p[1] + w * d[1], p[2] + w * (d[2] - sz))
-        axis = ik.cross(u1, u2)
-        na = ik.norm(axis)
+        axis = cross(u1, u2)
+        na = norm(axis)
         if na > 1e-12:
-            v = ik.mv(ik.axis_angle((axis[0] / na, axis[1] / na, axis[2] / na),
-                                    w * math.atan2(na, ik.dot(u1, u2))), v)
+            v = mv(axis_angle((axis[0] / na, axis[1] / na, axis[2] / na),
+                                    w * math.atan2(na, dot(u1, u2))), v)
         # a shorter limb at the hit shrinks the limb by a factor (which slows it); a longer one
         # lengthens it by a length (a factor would amplify the clip's own extension speed)
-        nv = ik.norm(v)
+        nv = norm(v)
         if n2 <= n1 or nv < 1e-9:
             k = (n2 / n1) ** w
         else:
@@ -1496,7 +1488,7 @@ class Adapter:
                 pin.point, pin.step = (x1, y1, z1), None
                 continue
             moving = True
-            s = _smooth(u)
+            s = smoothstep(u)
             lift = min(STEP_LIFT_M, 0.5 * math.hypot(x1 - x0, z1 - z0)) * math.sin(math.pi * u)
             pin.point = (x0 + s * (x1 - x0), y0 + s * (y1 - y0) + lift, z0 + s * (z1 - z0))
         self._walking = moving
@@ -1517,7 +1509,7 @@ class Adapter:
         for side, pin in pins.items():
             hip = pos[p["left_hip" if side == 0 else "right_hip"]]
             reach = ik.REACH * (body.limb_a[2 + side] + body.limb_b[2 + side])
-            vx, vy, vz = ik.sub(hip, pin.point)
+            vx, vy, vz = sub(hip, pin.point)
             if vx * vx + vy * vy + vz * vz <= reach * reach:
                 continue
             disc = reach * reach - vx * vx - vz * vz
@@ -1536,7 +1528,7 @@ class Adapter:
             return tuple(row[3:12])
         frames = row[3:21]
         if frames != self._chest[0]:
-            self._chest = (frames, ik.mm(frames[:9], frames[9:]))
+            self._chest = (frames, mm(frames[:9], frames[9:]))
         return self._chest[1]
 
     def _last_mid(self, k):
@@ -1666,7 +1658,7 @@ class Adapter:
         l1 = _sqrt(nx * nx + ny * ny + nz * nz)
         if type(md) is not tuple or l1 <= 1e-9:
             return pos, reached, used
-        frame = ik.mm(row[3:12], row[12:21]) if limb < 2 else row[3:12]
+        frame = mm(row[3:12], row[12:21]) if limb < 2 else row[3:12]
         lengths, p0 = body.decoder.limbs[limb], pos[j0]
         lo, hi = 0.0, 1.0
         for _ in range(8):
@@ -1686,8 +1678,8 @@ class Adapter:
         as the support leg reaches."""
         p = body.points
         hip = pos[p[("left_hip", "right_hip")[limb - 2]]]
-        v = ik.sub(target, hip)
-        dist = ik.norm(v)
+        v = sub(target, hip)
+        dist = norm(v)
         miss = dist - reach
         k = 5 - limb
         sh = pos[p[("left_hip", "right_hip")[k - 2]]]
@@ -1734,22 +1726,22 @@ class Adapter:
         ls = body.leg_scale
         fp = tuple(row[3:12])
         cr = tuple(row[12:21])
-        fc = ik.mm(fp, cr)
+        fc = mm(fp, cr)
         r_pel = ik.world_rotation_of(groups, "pelvis")
         r_ch = ik.world_rotation_of(groups, "chest")
         r_cl = ik.world_rotation_of(groups, "clavicle")
-        fp2 = ik.mm(r_pel, fp)
-        q = ik.mtm(fp2, ik.mm(r_ch, fp))
+        fp2 = mm(r_pel, fp)
+        q = mtm(fp2, mm(r_ch, fp))
         row[3:12] = fp2
-        row[12:21] = ik.mm(q, cr)
+        row[12:21] = mm(q, cr)
         for k in range(21, 21 + 3 * CHAIN_VERTICES, 3):
-            row[k:k + 3] = ik.mv(q, row[k:k + 3])
+            row[k:k + 3] = mv(q, row[k:k + 3])
         row[0], row[1], row[2] = root[0] / ls, root[1] / ls, root[2] / ls
         if limb < 2:
-            fc2 = ik.mm(r_ch, fc)
+            fc2 = mm(r_ch, fc)
             i = ROW_CLAVICLE + 3 * limb
-            world = ik.mv(r_cl, ik.mv(fc, row[i:i + 3]))
-            row[i:i + 3] = ik.mtv(fc2, world)
+            world = mv(r_cl, mv(fc, row[i:i + 3]))
+            row[i:i + 3] = mtv(fc2, world)
 
     def _balance(self, body: Body, row, pos, st, target, pins, reached):
         """The balance step. The pose arrives carrying the shift so far (see :meth:`step`: added
@@ -1785,17 +1777,13 @@ class Adapter:
         ankle = pos[body.feet[side][0]]
         gx, gy, gz = pin.point
         if pin.free:
-            u = _smooth(1.0 - pin.release / FOOT_RELEASE_S)
+            u = smoothstep(1.0 - pin.release / FOOT_RELEASE_S)
             gx, gy, gz = gx + u * (ankle[0] - gx), gy + u * (ankle[1] - gy), gz + u * (ankle[2] - gz)
         dx, dy, dz = gx - ankle[0], gy - ankle[1], gz - ankle[2]
         if dx * dx + dy * dy + dz * dz < _PIN_TOL2:     # already on its pin (0.1 mm)
             return pos
         n, _, _ = ik.limb_reach(pos[body.limb_roots[limb]], row[3:12], (gx, gy, gz), body.limb_a[limb], body.limb_b[limb])
         return self._apply_limb(body, row, pos, limb, n)
-
-
-def _transpose(m):
-    return (m[0], m[3], m[6], m[1], m[4], m[7], m[2], m[5], m[8])
 
 
 def _spots_of(layer: _Layer, ankles, ls: float) -> dict:

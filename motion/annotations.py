@@ -77,7 +77,8 @@ from typing import Iterable
 
 import numpy as np
 
-from .atomic import write_atomic
+from vrfighter.geom.atomic import write_atomic
+
 from .strikes import KINDS, Strike
 
 SIDECAR_SUFFIX = ".strikes.toml"

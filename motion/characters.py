@@ -73,6 +73,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from vrfighter.geom.smooth import smoothstep
+
 from .bodymap import BodyMap, find_body_map, joint_path
 from .model import Skeleton
 from .morphology import Morphology, measure
@@ -577,15 +579,6 @@ def build_skeleton(character: Character) -> Skeleton:
 # Morphing
 
 
-def smoothstep(u: float) -> float:
-    """``3u^2 - 2u^3`` on [0, 1], clamped outside: eases in and out, monotonic."""
-    if u <= 0.0:
-        return 0.0
-    if u >= 1.0:
-        return 1.0
-    return u * u * (3.0 - 2.0 * u)
-
-
 def morph(a: Character, b: Character, alpha: float) -> Character:
     """The character ``alpha`` of the way from ``a`` to ``b`` (lengths and colour linear).
 
@@ -658,5 +651,5 @@ class Morph:
 __all__ = ["Character", "CharacterError", "Morph", "SEGMENTS", "VERTICAL_SEGMENTS",
            "SCALE_GROUPS", "DEFAULT_RATIOS", "DEFAULT_SPINE_JOINTS", "DEFAULT_COLOUR",
            "CANONICAL_JOINTS", "build_skeleton", "character_from_skeleton", "character_from_spec",
-           "find_character", "load_characters", "morph", "parse_characters", "smoothstep",
+           "find_character", "load_characters", "morph", "parse_characters",
            "spine_joint_names"]

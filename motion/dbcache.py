@@ -40,8 +40,9 @@ from pathlib import Path
 
 import numpy as np
 
+from vrfighter.geom.atomic import write_atomic
+
 from .clustering import DEFAULT_LINKS, POSE_POINTS, Clustering
-from .atomic import write_atomic
 from .database import (MI_FIELDS, POSE_RATE_HZ, Database, Previous, Progress, TakeData,
                        build_database)
 from .model import Skeleton

@@ -28,69 +28,15 @@ from __future__ import annotations
 
 import math
 
+from vrfighter.geom.mat3 import IDENTITY, mm, mv
+from vrfighter.geom.rotation import axis_angle
+from vrfighter.geom.vec3 import add, cross, dot, norm, sub
+
 REACH = 0.9995
 """Fraction of ``a + b`` a limb extends to at most (straight limbs have no defined swivel)."""
 
-IDENTITY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-
 
 # ----------------------------------------------------------------------------- small float kernels
-
-def sub(a, b):
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-def add(a, b):
-    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
-
-
-def dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def norm(a):
-    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-
-
-def mv(m, v):
-    """``m @ v`` (m row-major 9 floats)."""
-    x, y, z = v
-    return (m[0] * x + m[1] * y + m[2] * z, m[3] * x + m[4] * y + m[5] * z, m[6] * x + m[7] * y + m[8] * z)
-
-
-def mtv(m, v):
-    """``m.T @ v`` (world -> frame coordinates for a frame ``m``)."""
-    x, y, z = v
-    return (m[0] * x + m[3] * y + m[6] * z, m[1] * x + m[4] * y + m[7] * z, m[2] * x + m[5] * y + m[8] * z)
-
-
-def mm(a, b):
-    """``a @ b`` for row-major 9-tuples."""
-    return (a[0] * b[0] + a[1] * b[3] + a[2] * b[6], a[0] * b[1] + a[1] * b[4] + a[2] * b[7],
-            a[0] * b[2] + a[1] * b[5] + a[2] * b[8], a[3] * b[0] + a[4] * b[3] + a[5] * b[6],
-            a[3] * b[1] + a[4] * b[4] + a[5] * b[7], a[3] * b[2] + a[4] * b[5] + a[5] * b[8],
-            a[6] * b[0] + a[7] * b[3] + a[8] * b[6], a[6] * b[1] + a[7] * b[4] + a[8] * b[7],
-            a[6] * b[2] + a[7] * b[5] + a[8] * b[8])
-
-
-def mtm(a, b):
-    """``a.T @ b``."""
-    return mm((a[0], a[3], a[6], a[1], a[4], a[7], a[2], a[5], a[8]), b)
-
-
-def axis_angle(axis, angle):
-    """Rotation matrix (row-major) of ``angle`` about the unit ``axis`` (Rodrigues)."""
-    x, y, z = axis
-    c, s = math.cos(angle), math.sin(angle)
-    t = 1.0 - c
-    return (c + x * x * t, x * y * t - z * s, x * z * t + y * s,
-            y * x * t + z * s, c + y * y * t, y * z * t - x * s,
-            z * x * t - y * s, z * y * t + x * s, c + z * z * t)
-
 
 def rotate_about(point, pivot, r):
     """``pivot + r (point - pivot)``."""
@@ -300,5 +246,5 @@ def balance_shift(com, supports: list, radius: float):
     return dx * k, dz * k
 
 
-__all__ = ["REACH", "IDENTITY", "Group", "limb_reach", "reach_with_groups", "world_rotation_of",
-           "center_of_mass", "balance_shift", "MASS_POINTS", "axis_angle", "mv", "mtv", "mm", "mtm"]
+__all__ = ["REACH", "Group", "limb_reach", "reach_with_groups", "world_rotation_of", "rotate_about",
+           "center_of_mass", "balance_shift", "MASS_POINTS"]

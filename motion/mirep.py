@@ -39,6 +39,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from vrfighter.geom.mat3 import mm
+from vrfighter.geom.vec3 import normalize
+
 from .bodymap import BodyMap, find_body_map
 from .fk import forward_kinematics
 from .model import Motion, Skeleton
@@ -56,11 +59,6 @@ _SWIVEL_MIN_PERP = 0.2
 
 
 # ----------------------------------------------------------------------------- small kernels
-
-def _normalize(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.maximum(n, eps)
-
 
 def _apply(frames: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``frames @ v`` for stacks: frames ``(..., 3, 3)``, v ``(..., 3)``."""
@@ -109,7 +107,7 @@ def _quat_swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     if np.any(opposite):
         aa = a[opposite]
         helper = np.where(np.abs(aa[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
-        q[opposite] = np.concatenate([_normalize(np.cross(aa, helper)), np.zeros((len(aa), 1))], axis=-1)
+        q[opposite] = np.concatenate([normalize(np.cross(aa, helper)), np.zeros((len(aa), 1))], axis=-1)
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
@@ -123,8 +121,8 @@ def anatomical_frame(lateral: np.ndarray, up: np.ndarray = UP) -> np.ndarray:
     """Frame ``(..., 3, 3)`` with columns X = lateral (to the left, made perpendicular to ``up``),
     Y = up, Z = X x Y (forward)."""
     up = np.broadcast_to(up, lateral.shape)
-    x = _normalize(lateral - np.einsum("...i,...i->...", lateral, up)[..., None] * up)
-    y = np.broadcast_to(_normalize(up), x.shape)
+    x = normalize(lateral - np.einsum("...i,...i->...", lateral, up)[..., None] * up)
+    y = np.broadcast_to(normalize(up), x.shape)
     return np.stack([x, y, np.cross(x, y)], axis=-1)
 
 
@@ -135,7 +133,7 @@ def _swivel_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     perp = primary - np.einsum("...i,...i->...", primary, u)[..., None] * u
     weak = np.linalg.norm(perp, axis=-1) < _SWIVEL_MIN_PERP
     alt = fallback - np.einsum("...i,...i->...", fallback, u)[..., None] * u
-    r_hat = _normalize(np.where(weak[..., None], alt, perp))
+    r_hat = normalize(np.where(weak[..., None], alt, perp))
     return r_hat, np.cross(u, r_hat)
 
 
@@ -147,7 +145,7 @@ def limb_encode(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, length: np.ndarr
     """
     d = p2 - p0
     n = d / length[..., None]
-    u = _normalize(d)
+    u = normalize(d)
     r_hat, ur = _swivel_basis(u)
     m = p1 - p0
     m = m - np.einsum("...i,...i->...", m, u)[..., None] * u
@@ -164,7 +162,7 @@ def limb_decode(p0: np.ndarray, n: np.ndarray, swivel: np.ndarray, a: np.ndarray
     ``p1 = p0 + a cos(alpha) u + a sin(alpha) (cos(swivel) r_hat + sin(swivel) u x r_hat)``.
     """
     d = n * (a + b)[..., None]
-    u = _normalize(d)
+    u = normalize(d)
     length = np.clip(np.linalg.norm(d, axis=-1), np.maximum(np.abs(a - b), 1e-9), a + b)
     cos_a = np.clip((a * a + length * length - b * b) / (2 * a * length), -1.0, 1.0)
     sin_a = np.sqrt(1.0 - cos_a * cos_a)
@@ -192,7 +190,7 @@ def chain_walk(curve: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     d = ends - starts
     aa = np.einsum("fsi,fsi->fs", d, d)
     s_index = np.arange(v - 1)
-    tail = _normalize(d[:, -1]) if v > 1 else np.zeros((f, 3))
+    tail = normalize(d[:, -1]) if v > 1 else np.zeros((f, 3))
     for k, length in enumerate(lengths):
         if length <= 0 or v < 2:
             nxt = current if length <= 0 else current + tail * length
@@ -291,8 +289,8 @@ def rest_reference(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray]:
 
 def _uprightness(positions: np.ndarray, bm: BodyMap) -> np.ndarray:
     """How upright each pose is, in [-2, 2]: torso and mean thigh direction against world Y."""
-    torso = _normalize(positions[..., bm["neck_base"], :] - positions[..., bm["pelvis"], :])
-    legs = _normalize(positions[..., bm["left_hip"], :] - positions[..., bm["left_ankle"], :]
+    torso = normalize(positions[..., bm["neck_base"], :] - positions[..., bm["pelvis"], :])
+    legs = normalize(positions[..., bm["left_hip"], :] - positions[..., bm["left_ankle"], :]
                       + positions[..., bm["right_hip"], :] - positions[..., bm["right_ankle"], :])
     return torso[..., 1] + legs[..., 1]
 
@@ -616,7 +614,7 @@ def decode(layout: BodyLayout, clip: MIClip, *, rotations: bool = True) -> Decod
     if len(layout.aimed):
         carried = _quat_mul(body_q[:, layout.aim_body], _quat_from_matrix(layout.aim_align))  # (F, Na, 4)
         have = _quat_rotate(carried, layout.aim_rest)
-        want = _normalize(world_p[:, layout.aim_target] - world_p[:, layout.aimed])
+        want = normalize(world_p[:, layout.aim_target] - world_p[:, layout.aimed])
         world_q[:, layout.aimed] = _quat_mul(_quat_swing(have, want), carried)
         rotated[layout.aimed] = True
     for joint in range(n):
@@ -647,15 +645,6 @@ def pack(clip: MIClip) -> np.ndarray:
     """All fields of every frame in one row, ``(F, D)``, in :data:`_ARRAY_FIELDS` order (matrices
     row-major), for the plain-float per-frame decoder."""
     return np.concatenate([getattr(clip, k).reshape(clip.n_frames, -1) for k in _ARRAY_FIELDS], axis=1)
-
-
-def _mm(a, b):
-    """Row-major 3x3 product of 9-float sequences."""
-    return (a[0] * b[0] + a[1] * b[3] + a[2] * b[6], a[0] * b[1] + a[1] * b[4] + a[2] * b[7],
-            a[0] * b[2] + a[1] * b[5] + a[2] * b[8], a[3] * b[0] + a[4] * b[3] + a[5] * b[6],
-            a[3] * b[1] + a[4] * b[4] + a[5] * b[7], a[3] * b[2] + a[4] * b[5] + a[5] * b[8],
-            a[6] * b[0] + a[7] * b[3] + a[8] * b[6], a[6] * b[1] + a[7] * b[4] + a[8] * b[7],
-            a[6] * b[2] + a[7] * b[5] + a[8] * b[8])
 
 
 def _add(o, m, x, y, z, scale=1.0):
@@ -895,7 +884,7 @@ class PoseDecoder:
         ls = self.leg_scale
         root = (r[0] * ls, r[1] * ls, r[2] * ls)
         fp = r[3:12]
-        fc = _mm(fp, r[12:21])
+        fc = mm(fp, r[12:21])
         p0, p1, p2, p3, p4, p5, p6, p7, p8 = fp
         c0, c1, c2, c3, c4, c5, c6, c7, c8 = fc
         i = 21

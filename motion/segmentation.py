@@ -86,6 +86,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import find_peaks
 
+from vrfighter.geom.vec3 import normalize
+
 from .bodymap import BodyMap, find_body_map
 from .fk import forward_kinematics
 from .mirep import anatomical_frame, rest_reference
@@ -170,10 +172,6 @@ class TakeSignals:
 
 # ----------------------------------------------------------------------------- signals
 
-def _unit(v: np.ndarray, eps: float = 1e-9) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
-
-
 def _speed(x: np.ndarray, fps: float) -> np.ndarray:
     """Speed ``|dx/dt|`` of a trajectory ``(F, ..., 3)`` (central differences)."""
     if x.shape[0] < 2:
@@ -189,9 +187,9 @@ def _head_alignment(motion: Motion, bm: BodyMap, positions: np.ndarray,
     rest_p, rest_r = rest_reference(motion.skeleton)
 
     def uprightness(p):
-        torso = _unit(p[..., bm["neck_base"], :] - p[..., bm["pelvis"], :])
-        legs = _unit(p[..., bm["left_hip"], :] - p[..., bm["left_ankle"], :]
-                     + p[..., bm["right_hip"], :] - p[..., bm["right_ankle"], :])
+        torso = normalize(p[..., bm["neck_base"], :] - p[..., bm["pelvis"], :], 1e-9)
+        legs = normalize(p[..., bm["left_hip"], :] - p[..., bm["left_ankle"], :]
+                     + p[..., bm["right_hip"], :] - p[..., bm["right_ankle"], :], 1e-9)
         return torso[..., 1] + legs[..., 1]
 
     if uprightness(rest_p) > 1.8 or positions.shape[0] == 0:
@@ -221,7 +219,7 @@ def take_signals(motion: Motion, *, positions: np.ndarray | None = None,
     length = np.array([morph.left_arm, morph.right_arm, morph.left_leg, morph.right_leg])
     vec = ends - roots
     extension = np.linalg.norm(vec, axis=-1) / length
-    direction = _unit(vec)
+    direction = normalize(vec, 1e-9)
     end_speed = _speed(vec, fps) / length
     end_world_speed = _speed(ends, fps) / length
 
@@ -233,13 +231,13 @@ def take_signals(motion: Motion, *, positions: np.ndarray | None = None,
     a_head = _head_alignment(motion, bm, p, rotations)
     look = (rotations[:, bm["head"]] @ a_head)[:, :, 2]
     look = look - look[:, 1:2] * UP
-    facing = _unit(look)
+    facing = normalize(look, 1e-9)
 
     standing = morph.hip_drop + morph.leg + morph.ankle_height
     pelvis_y = p[:, bm["pelvis"], 1] - floor
     pelvis_height = pelvis_y / standing
     pelvis_vspeed = (np.gradient(pelvis_y) * fps / morph.leg) if p.shape[0] > 1 else np.zeros(p.shape[0])
-    upright = _unit(p[:, bm["neck_base"]] - p[:, bm["pelvis"]])[:, 1]
+    upright = normalize(p[:, bm["neck_base"]] - p[:, bm["pelvis"]], 1e-9)[:, 1]
     return TakeSignals(extension, direction, end_speed, end_world_speed, end_height, facing, pelvis_height,
                        pelvis_vspeed, upright, floor, fps, length, morph)
 

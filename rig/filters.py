@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .geometry import Quat, quat_conj, quat_from_rotvec, quat_mul, quat_slerp, quat_to_rotvec
+from vrfighter.geom.quat import Quat, quat_conj, quat_from_rotvec, quat_mul, quat_slerp, quat_to_rotvec
 
 Vec3 = tuple[float, float, float]
 

@@ -34,8 +34,12 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from vrfighter.geom.fit_unrolled import kabsch_small
+from vrfighter.geom.mat3 import rows_mm, rows_mv, rows_of
+from vrfighter.geom.quat import Quat, quat_from_matrix, quat_to_rows
+
 from .filters import OneEuroOrientation, OneEuroPoint, predict_orientation, predict_point
-from .geometry import Quat, RigidTransform, quat_from_matrix, quat_to_rows
+from .geometry import RigidTransform
 from .rigfile import Glasses, HeadConfig, Rig, TrackerConfig
 
 Vec3 = tuple[float, float, float]
@@ -63,139 +67,6 @@ class Measurement(NamedTuple):
     markers: int = 0
     residual_mm: float | None = None
     labels: tuple[int, ...] = ()
-
-
-# ---------------------------------------------------------------------------------------------
-# small float kernels
-
-def _mat_vec(r: Rows, v) -> Vec3:
-    return (r[0][0] * v[0] + r[0][1] * v[1] + r[0][2] * v[2],
-            r[1][0] * v[0] + r[1][1] * v[1] + r[1][2] * v[2],
-            r[2][0] * v[0] + r[2][1] * v[1] + r[2][2] * v[2])
-
-
-def _mat_mul(a: Rows, b: Rows) -> Rows:
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
-    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = b
-    return ((a00 * b00 + a01 * b10 + a02 * b20, a00 * b01 + a01 * b11 + a02 * b21, a00 * b02 + a01 * b12 + a02 * b22),
-            (a10 * b00 + a11 * b10 + a12 * b20, a10 * b01 + a11 * b11 + a12 * b21, a10 * b02 + a11 * b12 + a12 * b22),
-            (a20 * b00 + a21 * b10 + a22 * b20, a20 * b01 + a21 * b11 + a22 * b21, a20 * b02 + a21 * b12 + a22 * b22))
-
-
-def _rows(m) -> Rows:
-    return tuple(tuple(float(x) for x in row) for row in np.asarray(m, dtype=np.float64))
-
-
-def _det3(a00, a01, a02, a10, a11, a12, a20, a21, a22) -> float:
-    return a00 * (a11 * a22 - a12 * a21) - a01 * (a10 * a22 - a12 * a20) + a02 * (a10 * a21 - a11 * a20)
-
-
-def kabsch_small(model: Sequence[Vec3], seen: Sequence[Vec3]) -> tuple[Rows, Vec3]:
-    """Kabsch on a few corresponding points, plain floats: ``(R rows, t)`` with ``seen ≈ R model + t``.
-
-    Horn's quaternion form: the rotation is the eigenvector of the largest eigenvalue of a 4x4
-    symmetric matrix built from the cross-covariance ``S``. That eigenvalue is found by Newton's
-    method on the characteristic polynomial ``x^4 + c2 x^2 + c1 x + c0`` from an upper bound (the
-    QCP method, Theobald 2005), the eigenvector from the adjugate of ``N - x I``. A 3x3 SVD in
-    NumPy costs more than all of this; degenerate inputs (collinear points) fall back to NumPy.
-    """
-    m = len(model)
-    ax = ay = az = bx = by = bz = 0.0
-    for (px, py, pz), (qx, qy, qz) in zip(model, seen):
-        ax += px
-        ay += py
-        az += pz
-        bx += qx
-        by += qy
-        bz += qz
-    ax /= m
-    ay /= m
-    az /= m
-    bx /= m
-    by /= m
-    bz /= m
-    sxx = sxy = sxz = syx = syy = syz = szx = szy = szz = e = 0.0
-    for (px, py, pz), (qx, qy, qz) in zip(model, seen):
-        px -= ax
-        py -= ay
-        pz -= az
-        qx -= bx
-        qy -= by
-        qz -= bz
-        sxx += px * qx
-        sxy += px * qy
-        sxz += px * qz
-        syx += py * qx
-        syy += py * qy
-        syz += py * qz
-        szx += pz * qx
-        szy += pz * qy
-        szz += pz * qz
-        e += px * px + py * py + pz * pz + qx * qx + qy * qy + qz * qz
-    # Horn's N (symmetric, trace 0); its top eigenvector is the quaternion (w, x, y, z)
-    n00, n01, n02, n03 = sxx + syy + szz, syz - szy, szx - sxz, sxy - syx
-    n11, n12, n13 = sxx - syy - szz, sxy + syx, szx + sxz
-    n22, n23 = -sxx + syy - szz, syz + szy
-    n33 = -sxx - syy + szz
-    c2 = -2.0 * (sxx * sxx + sxy * sxy + sxz * sxz + syx * syx + syy * syy + syz * syz
-                 + szx * szx + szy * szy + szz * szz)
-    c1 = -8.0 * _det3(sxx, sxy, sxz, syx, syy, syz, szx, szy, szz)
-    # det(N) by cofactors along the first row
-    c0 = (n00 * _det3(n11, n12, n13, n12, n22, n23, n13, n23, n33)
-          - n01 * _det3(n01, n12, n13, n02, n22, n23, n03, n23, n33)
-          + n02 * _det3(n01, n11, n13, n02, n12, n23, n03, n13, n33)
-          - n03 * _det3(n01, n11, n12, n02, n12, n22, n03, n13, n23))
-    lam = 0.5 * e
-    for _ in range(50):
-        l2 = lam * lam
-        f = (l2 + c2) * l2 + c1 * lam + c0
-        df = 4.0 * l2 * lam + 2.0 * c2 * lam + c1
-        if df == 0.0:
-            break
-        step = f / df
-        lam -= step
-        if abs(step) <= 1e-13 * abs(lam) + 1e-300:
-            break
-    a00, a11, a22, a33 = n00 - lam, n11 - lam, n22 - lam, n33 - lam
-    # adj(N - lam I) = k v v^T: take the column through the largest diagonal cofactor
-    d0 = _det3(a11, n12, n13, n12, a22, n23, n13, n23, a33)
-    d1 = _det3(a00, n02, n03, n02, a22, n23, n03, n23, a33)
-    d2 = _det3(a00, n01, n03, n01, a11, n13, n03, n13, a33)
-    d3 = _det3(a00, n01, n02, n01, a11, n12, n02, n12, a22)
-    big = max(abs(d0), abs(d1), abs(d2), abs(d3))
-    scale = e * e * e if e > 0.0 else 0.0
-    if not big > 1e-18 * scale:
-        return _kabsch_numpy(model, seen)
-    if big == abs(d0):
-        q = (d0,
-             -_det3(n01, n12, n13, n02, a22, n23, n03, n23, a33),
-             _det3(n01, a11, n13, n02, n12, n23, n03, n13, a33),
-             -_det3(n01, a11, n12, n02, n12, a22, n03, n13, n23))
-    elif big == abs(d1):
-        q = (-_det3(n01, n02, n03, n12, a22, n23, n13, n23, a33),
-             d1,
-             -_det3(a00, n02, n03, n01, n12, n13, n03, n23, a33),
-             _det3(a00, n02, n03, n01, n12, n13, n02, a22, n23))
-    elif big == abs(d2):
-        q = (_det3(n01, n02, n03, a11, n12, n13, n13, n23, a33),
-             -_det3(a00, n02, n03, n01, n12, n13, n03, n23, a33),
-             d2,
-             -_det3(a00, n01, n03, n01, a11, n13, n02, n12, n23))
-    else:
-        q = (-_det3(n01, n02, n03, a11, n12, n13, n12, a22, n23),
-             _det3(a00, n02, n03, n01, n12, n13, n02, a22, n23),
-             -_det3(a00, n01, n03, n01, a11, n13, n02, n12, n23),
-             d3)
-    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    rows = quat_to_rows((q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm))
-    rc = _mat_vec(rows, (ax, ay, az))
-    return rows, (bx - rc[0], by - rc[1], bz - rc[2])
-
-
-def _kabsch_numpy(model, seen) -> tuple[Rows, Vec3]:
-    from .geometry import kabsch
-    r, t = kabsch(model, seen)
-    return _rows(r), tuple(float(v) for v in t)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -348,9 +219,9 @@ class HeadSolver:
         self.matcher = MarkerMatcher(layout_m, self.config.match_tolerance_mm / 1000.0)
         self.body_id = self.tracker.glasses_body_id
         to_room = self.tracker.to_room
-        self._room_r: Rows = _rows(to_room.rotation)
+        self._room_r: Rows = rows_of(to_room.rotation)
         self._room_t: Vec3 = tuple(float(v) for v in to_room.translation)
-        self._ib_r: Rows = _rows(glasses.in_body.rotation)
+        self._ib_r: Rows = rows_of(glasses.in_body.rotation)
         self._ib_t: Vec3 = tuple(float(v) for v in glasses.in_body.translation)
         self._max_res = self.config.max_residual_mm / 1000.0
         self._use_6d = self.config.source in ("auto", "6d")
@@ -376,8 +247,8 @@ class HeadSolver:
         b = rot
         rb: Rows = ((b[0], b[3], b[6]), (b[1], b[4], b[7]), (b[2], b[5], b[8]))
         tb = (pos_mm[0] * 0.001, pos_mm[1] * 0.001, pos_mm[2] * 0.001)
-        r = _mat_mul(rb, self._ib_r)
-        o = _mat_vec(rb, self._ib_t)
+        r = rows_mm(rb, self._ib_r)
+        o = rows_mv(rb, self._ib_t)
         t = (o[0] + tb[0], o[1] + tb[1], o[2] + tb[2])
         rows, target = self._to_room(r, t)
         return Measurement(target, rows, "6d")
@@ -422,10 +293,10 @@ class HeadSolver:
     # -- internals ---------------------------------------------------------------------------
     def _to_room(self, r: Rows, t: Vec3) -> tuple[Rows, Vec3]:
         """Glasses pose in the tracker frame -> (room rotation rows, room target)."""
-        rr = _mat_mul(self._room_r, r)
-        c = _mat_vec(r, self.centroid)
+        rr = rows_mm(self._room_r, r)
+        c = rows_mv(r, self.centroid)
         p = (c[0] + t[0], c[1] + t[1], c[2] + t[2])
-        q = _mat_vec(self._room_r, p)
+        q = rows_mv(self._room_r, p)
         rt = self._room_t
         return rr, (q[0] + rt[0], q[1] + rt[1], q[2] + rt[2])
 
@@ -557,9 +428,9 @@ class HeadTracker:
 
     def _state(self, t, status, target, q: Quat, v, w, m: Measurement | None, since=math.inf) -> HeadState:
         r = quat_to_rows(q)
-        c = _mat_vec(r, self._centroid)
+        c = rows_mv(r, self._centroid)
         origin = (target[0] - c[0], target[1] - c[1], target[2] - c[2])
-        e = _mat_vec(r, self._eye)
+        e = rows_mv(r, self._eye)
         centre = (origin[0] + e[0], origin[1] + e[1], origin[2] + e[2])
         h = self._half_ipd
         xr = (r[0][0] * h, r[1][0] * h, r[2][0] * h)     # glasses X axis in the room, scaled

@@ -46,6 +46,8 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from vrfighter.geom.vec3 import cross, dot, sub
+
 #: Default clipping planes, metres from the eye (measured perpendicular to the screen).
 DEFAULT_NEAR_M = 0.05
 DEFAULT_FAR_M = 100.0
@@ -99,22 +101,10 @@ class OffAxis(NamedTuple):
 
 
 # ---------------------------------------------------------------------------------------------
-# small float kernels
-
-def _sub(a, b):
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
+# checked inputs
 
 def _unit(a, what: str):
-    n = math.sqrt(_dot(a, a))
+    n = math.sqrt(dot(a, a))
     if not n > 1e-12 or not math.isfinite(n):
         raise ProjectionError(f"degenerate screen: {what} has zero length")
     return (a[0] / n, a[1] / n, a[2] / n), n
@@ -155,18 +145,18 @@ def screen_frame(lower_left: Vec3, lower_right: Vec3, upper_left: Vec3) -> Scree
     pa = _vec3(lower_left, "lower_left")
     pb = _vec3(lower_right, "lower_right")
     pc = _vec3(upper_left, "upper_left")
-    vr, width = _unit(_sub(pb, pa), "the bottom edge (lower_right - lower_left)")
-    up_edge = _sub(pc, pa)
-    height = math.sqrt(_dot(up_edge, up_edge))
-    vn, _ = _unit(_cross(vr, up_edge), "the screen normal (corners collinear)")
-    vu = _cross(vn, vr)
+    vr, width = _unit(sub(pb, pa), "the bottom edge (lower_right - lower_left)")
+    up_edge = sub(pc, pa)
+    height = math.sqrt(dot(up_edge, up_edge))
+    vn, _ = _unit(cross(vr, up_edge), "the screen normal (corners collinear)")
+    vu = cross(vn, vr)
     return ScreenFrame(pa, vr, vu, vn, width, height)
 
 
 def eye_distance(lower_left: Vec3, lower_right: Vec3, upper_left: Vec3, eye: Vec3) -> float:
     """Signed distance of ``eye`` from the screen plane, metres; positive in front of the screen."""
     f = screen_frame(lower_left, lower_right, upper_left)
-    return _dot(f.normal, _sub(_vec3(eye, "eye"), f.origin))
+    return dot(f.normal, sub(_vec3(eye, "eye"), f.origin))
 
 
 def off_axis(lower_left: Vec3, lower_right: Vec3, upper_left: Vec3, eye: Vec3,
@@ -184,16 +174,16 @@ def off_axis(lower_left: Vec3, lower_right: Vec3, upper_left: Vec3, eye: Vec3,
     f = screen_frame(pa, pb, pc)
     pe = _vec3(eye, "eye")
     vr, vu, vn = f.right, f.up, f.normal
-    va = _sub(pa, pe)
-    d = -_dot(vn, va)
+    va = sub(pa, pe)
+    d = -dot(vn, va)
     if not d > 1e-9:
         raise ProjectionError(f"the eye {pe} is {'on' if abs(d) <= 1e-9 else 'behind'} the screen plane "
                               f"(distance {d:.6g} m)")
     # screen edges in view coordinates (x along vr, y along vu); the bottom edge has no y part
     e1x = f.width_m
-    up_edge = _sub(pc, pa)
-    e2x, e2y = _dot(vr, up_edge), _dot(vu, up_edge)
-    ax, ay = _dot(vr, va), _dot(vu, va)          # lower-left corner, view x/y (at depth -d)
+    up_edge = sub(pc, pa)
+    e2x, e2y = dot(vr, up_edge), dot(vu, up_edge)
+    ax, ay = dot(vr, va), dot(vu, va)          # lower-left corner, view x/y (at depth -d)
     # inverse of [[e1x, e2x], [0, e2y]] maps plane offsets to affine screen coords (alpha, beta)
     i00, i01, i11 = 1.0 / e1x, -e2x / (e1x * e2y), 1.0 / e2y
     # clip_x = 2 d (i00 x + i01 y) + (2 (i00 ax + i01 ay) + 1) z ; clip_y likewise with beta
@@ -207,15 +197,15 @@ def off_axis(lower_left: Vec3, lower_right: Vec3, upper_left: Vec3, eye: Vec3,
         [0.0, 0.0, -1.0, 0.0],
     ])
     view = np.array([
-        [vr[0], vr[1], vr[2], -_dot(vr, pe)],
-        [vu[0], vu[1], vu[2], -_dot(vu, pe)],
-        [vn[0], vn[1], vn[2], -_dot(vn, pe)],
+        [vr[0], vr[1], vr[2], -dot(vr, pe)],
+        [vu[0], vu[1], vu[2], -dot(vu, pe)],
+        [vn[0], vn[1], vn[2], -dot(vn, pe)],
         [0.0, 0.0, 0.0, 1.0],
     ])
-    vb = _sub(pb, pe)
-    vc = _sub(pc, pe)
+    vb = sub(pb, pe)
+    vc = sub(pc, pe)
     s = near / d
-    extents = (ax * s, _dot(vr, vb) * s, ay * s, _dot(vu, vc) * s)
+    extents = (ax * s, dot(vr, vb) * s, ay * s, dot(vu, vc) * s)
     return OffAxis(view, projection, np.array(pe), d, extents, float(near), float(far))
 
 

@@ -62,7 +62,9 @@ from typing import Any, Mapping
 import numpy as np
 
 from .filters import OneEuroConfig
-from .geometry import RigidTransform, nearest_rotation
+from vrfighter.geom.rotation import nearest_rotation
+
+from .geometry import RigidTransform
 
 SCHEMA_VERSION = 1
 

@@ -21,7 +21,8 @@ from vrfighter.calibration.room import detect_mode, match_points, register_room
 from vrfighter.calibration.screens import fit_rectangle
 from vrfighter.drivers.dtrack import Frame, Marker, Tool, encode
 from vrfighter.drivers.recording import RecordingWriter
-from vrfighter.rig.geometry import RigidTransform, rotation_angle_deg
+from vrfighter.geom.rotation import rotation_angle_deg
+from vrfighter.rig.geometry import RigidTransform
 from vrfighter.rig.head import HeadSolver
 from vrfighter.rig.rigfile import MODE_ROTATION, load_rig, save_rig
 from vrfighter.runtime import cmd_calibrate

@@ -13,12 +13,13 @@ import numpy as np
 import pytest
 
 from vrfighter.calibration.library import CHARACTERS_FILE
+from vrfighter.geom.smooth import smoothstep
 from vrfighter.motion.bodymap import CANONICAL_POINTS, EXTRA_POINTS, find_body_map
 from vrfighter.motion.bvh import format_bvh, parse_bvh
 from vrfighter.motion.characters import (CANONICAL_JOINTS, DEFAULT_RATIOS, SEGMENTS, VERTICAL_SEGMENTS,
                                Character, CharacterError, Morph, build_skeleton,
                                character_from_skeleton, character_from_spec, find_character,
-                               load_characters, morph, parse_characters, smoothstep)
+                               load_characters, morph, parse_characters)
 from vrfighter.motion.model import Motion
 from vrfighter.motion.morphology import measure
 from vrfighter.runtime import cmd_characters

@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from vrfighter.rig.filters import (OneEuro, OneEuroConfig, OneEuroOrientation, OneEuroPoint, predict_orientation,
                          predict_point, smoothing_factor)
-from vrfighter.rig.geometry import (quat_conj, quat_from_matrix, quat_from_rotvec, quat_mul, quat_slerp,
+from vrfighter.geom.quat import (quat_conj, quat_from_matrix, quat_from_rotvec, quat_mul, quat_slerp,
                           quat_to_matrix, quat_to_rotvec)
 
 DT = 1.0 / 60.0

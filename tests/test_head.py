@@ -15,8 +15,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vrfighter.drivers.dtrack.frame import Body, Frame, Marker, rot_from_matrix
-from vrfighter.rig.geometry import RigidTransform, kabsch
-from vrfighter.rig.head import HeadSolver, HeadStatus, HeadTracker, MarkerMatcher, eyes_of, kabsch_small
+from vrfighter.geom.fit import kabsch
+from vrfighter.geom.fit_unrolled import kabsch_small
+from vrfighter.rig.geometry import RigidTransform
+from vrfighter.rig.head import HeadSolver, HeadStatus, HeadTracker, MarkerMatcher, eyes_of
 from vrfighter.rig.rigfile import Glasses, HeadConfig, TrackerConfig, load_rig
 from vrfighter.sim.constellation import DEFAULT_GLASSES_MM, MarkerModel
 from vrfighter.sim.head_motion import RandomWalk, ScriptedDodge, StandingSway

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import math
 
+from vrfighter.geom.mat3 import IDENTITY, mv
+from vrfighter.geom.rotation import axis_angle
 from vrfighter.motion import ik
 
-FRAME = ik.IDENTITY
+FRAME = IDENTITY
 
 
 def test_limb_reach_lands_on_a_reachable_target():
@@ -23,10 +25,10 @@ def test_limb_reach_points_at_an_unreachable_target_at_full_reach():
 
 
 def test_limb_reach_in_a_rotated_parent_frame():
-    r = ik.axis_angle((0.0, 1.0, 0.0), 0.7)
+    r = axis_angle((0.0, 1.0, 0.0), 0.7)
     n, reached, _ = ik.limb_reach((0.0, 0.0, 0.0), r, (0.2, 0.1, 0.3), 0.3, 0.25)
     assert reached
-    world = ik.mv(r, tuple(v * 0.55 for v in n))
+    world = mv(r, tuple(v * 0.55 for v in n))
     assert math.dist(world, (0.2, 0.1, 0.3)) < 1e-12
 
 

@@ -1,0 +1,70 @@
+"""Files written whole or not at all: a temporary file beside the target, fsync, rename, fsync.
+
+A reader (or a crash, or a power cut) sees either the old file or the new one, never half of
+one: the data go to a temporary file in the target's folder (so the rename stays on one file
+system), are flushed and fsynced, the temporary file is renamed over the target with
+:func:`os.replace` (atomic on POSIX and Windows), and the folder is fsynced so the rename itself
+is on disk. On any error the temporary file is removed and the target left as it was.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import IO, Callable
+
+
+def write_atomic(path: str | os.PathLike, write: Callable[[IO], None], *, binary: bool = False) -> Path:
+    """Create ``path``'s folders, call ``write(file)`` on a temporary file in the same folder
+    (text, UTF-8, ``\\n`` line ends; or bytes with ``binary``), then fsync it and rename it over
+    ``path``. Returns ``path`` as a :class:`~pathlib.Path`; on any error ``path`` is untouched and
+    the error propagates."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with (os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", encoding="utf-8", newline="\n")) as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    _fsync_folder(path.parent)
+    return path
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    """:func:`write_atomic` of a whole text (UTF-8)."""
+    return write_atomic(path, lambda fh: fh.write(text))
+
+
+def backup_copy(path: str | os.PathLike) -> Path | None:
+    """Copy an existing ``path`` to ``<path>.bak`` (replacing an older backup, keeping the
+    times); returns the backup's path, or None when there is no file to back up."""
+    path = Path(path)
+    if not path.exists():
+        return None
+    bak = path.with_name(path.name + ".bak")
+    shutil.copy2(path, bak)
+    return bak
+
+
+def _fsync_folder(folder: Path) -> None:
+    """Make a rename in ``folder`` durable; a no-op where folders cannot be opened (Windows)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
