@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vrfighter.geom.atomic import write_text_atomic
 from vrfighter.rig.geometry import RigidTransform
 from vrfighter.rig.rigfile import (DEFAULT_SUPERVISOR_KEYS, RigFileError, dump_rig, load_rig, parse_rig, rig_from_dict,
-                         save_rig, shipped_dir, shipped_rigs, write_atomic)
+                         save_rig, shipped_dir, shipped_rigs)
 
 WALL = (shipped_dir() / "wall.toml").read_text(encoding="utf-8")
 
@@ -322,7 +323,7 @@ def test_save_is_atomic_and_keeps_a_backup(tmp_path, monkeypatch):
         raise OSError("disk full")
     monkeypatch.setattr(os, "replace", boom)
     with pytest.raises(OSError):
-        write_atomic(path, "garbage")
+        write_text_atomic(path, "garbage")
     assert load_rig(path).name == "lab2"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["lab.toml", "lab.toml.bak"]
 
