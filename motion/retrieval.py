@@ -77,12 +77,7 @@ from .clustering import POSE_POINTS, reference_layout
 from .mirep import BodyLayout, MIClip, PoseDecoder, encode, layout_of, pack
 from .model import Motion
 from .morphology import measure
-from .strikes import HIT_POINT, KINDS
-
-LIMBS: Mapping[str, str] = {"left_hand": "left_punch", "right_hand": "right_punch",
-                            "left_foot": "left_kick", "right_foot": "right_kick"}
-"""Request limb -> the strike kind it asks for (the kind names are accepted as limbs too)."""
-KIND_LIMB: Mapping[str, str] = {kind: limb for limb, kind in LIMBS.items()}
+from .strikes import HIT_POINT, KIND_LIMB, KINDS, LIMBS
 
 MAX_TARGET_DISTANCE_M = 5.0
 """A target farther than this from the fighter's root is refused as absurd (metres)."""
@@ -1099,6 +1094,6 @@ def pose_of_motion(motion: Motion, frame: int) -> MIClip:
     return one
 
 
-__all__ = ["LIMBS", "KIND_LIMB", "MAX_TARGET_DISTANCE_M", "MIN_TARGET_HEIGHT_M", "STAGES", "RequestError",
+__all__ = ["MAX_TARGET_DISTANCE_M", "MIN_TARGET_HEIGHT_M", "STAGES", "RequestError",
            "kind_of_limb", "Request", "Weights", "SearchParams", "Fit", "ActorBest", "Selection", "fit_pair",
            "CloudIndex", "Retriever", "guard_pose", "pose_of_clip", "pose_of_motion"]

@@ -1,4 +1,5 @@
-"""What a strike clip is: the shared vocabulary of segmentation, annotation and the database.
+"""What a strike clip is: the shared vocabulary of segmentation, annotation, the database,
+retrieval and the fighter (the one place the strike kinds, their limbs and their mappings live).
 
 A :class:`Strike` names a cut of a take: which limb strikes (``kind``), the frame of contact
 (``hit_frame``: the hitting point at its maximum extension towards the front, speed near zero),
@@ -9,8 +10,17 @@ recovery). Frames are indices into the take; times are ``frame / fps`` seconds.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Mapping
 
 KINDS = ("left_punch", "right_punch", "left_kick", "right_kick")
+PUNCHES = ("left_punch", "right_punch")
+KICKS = ("left_kick", "right_kick")
+
+LIMBS: Mapping[str, str] = {"left_hand": "left_punch", "right_hand": "right_punch",
+                            "left_foot": "left_kick", "right_foot": "right_kick"}
+"""Request limb (what a supervisor or a retrieval request names) -> the strike kind it asks for."""
+KIND_LIMB: Mapping[str, str] = {kind: limb for limb, kind in LIMBS.items()}
+"""Strike kind -> the limb of a retrieval request (:data:`LIMBS` inverted)."""
 
 # the body point that hits, per kind (canonical points of motion.bodymap)
 HIT_POINT = {"left_punch": "left_wrist", "right_punch": "right_wrist",

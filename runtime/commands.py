@@ -30,8 +30,8 @@ from pathlib import Path
 from typing import Callable, Iterable, Mapping, Sequence
 
 from vrfighter.drivers.keypad import Command, KeyMapError, SupervisorCommand, parse_key
+from vrfighter.motion.strikes import KINDS as STRIKES
 
-STRIKES = ("left_punch", "right_punch", "left_kick", "right_kick")
 CHARACTER_COMMANDS = ("next_character", "previous_character", "select_character", "character")
 COMMANDS = tuple(dict.fromkeys([c.value for c in Command] + ["character", "reset_position", "quit"]))
 """Every command the bus carries."""

@@ -56,14 +56,9 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping, Sequence
 
-from vrfighter.motion.strikes import HIT_POINT, KINDS
+from vrfighter.motion.strikes import HIT_POINT, KIND_LIMB, KINDS, PUNCHES
 
 from .commands import STRIKES, BusCommand
-
-KIND_LIMB: Mapping[str, str] = {"left_punch": "left_hand", "right_punch": "right_hand",
-                                "left_kick": "left_foot", "right_kick": "right_foot"}
-"""Strike kind -> the limb name of a retrieval request (``vrfighter.motion.retrieval.LIMBS`` inverted)."""
-PUNCHES = ("left_punch", "right_punch")
 
 Vec3 = tuple[float, float, float]
 
