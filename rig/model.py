@@ -57,6 +57,17 @@ DEVICE_CHOICES = {("emitter", "kind"): ("nvstusb", "none"), ("keypad", "backend"
 
 Vec3 = tuple[float, float, float]
 
+DEFAULT_GLASSES_MM = (
+    (-92.2, -33.8, 12.8),   # left temple
+    (76.8, -35.8, 16.8),    # right temple
+    (-40.2, 26.2, -6.2),    # tree, left
+    (53.8, 0.2, -21.2),     # tree, right front
+    (1.8, 43.2, -2.2),      # tree, top
+)
+"""The shipped five-marker layout, mm in the glasses frame, centroid at the origin: two markers on
+the temple arms, three on a small tree above the bridge, placed so that the ten pairwise distances
+differ by at least 11 mm (a constellation is identified by that signature, like an ART target)."""
+
 
 @dataclass(frozen=True)
 class TrackerConfig:
@@ -76,11 +87,13 @@ class TrackerConfig:
 
 @dataclass(frozen=True, eq=False)
 class Glasses:
-    """The glasses as a marker body. ``markers_mm`` (n, 3) and ``eye_centre_mm`` (3,) in the glasses
+    """The glasses as a marker body, the one model of them (the head fit, calibration and the
+    simulated tracker all use it). ``markers_mm`` (n, 3) and ``eye_centre_mm`` (3,) in the glasses
     frame (X wearer's right, Y up, Z out of the back of the head); ``in_body``: the glasses frame in
-    the tracker's 6d body frame, translation in metres."""
+    the tracker's 6d body frame, translation in metres. The layout is checked by
+    :func:`vrfighter.rig.validate.layout_problem`."""
 
-    markers_mm: np.ndarray
+    markers_mm: np.ndarray = field(default_factory=lambda: np.array(DEFAULT_GLASSES_MM))
     eye_centre_mm: Vec3 = (0.0, -30.0, -10.0)
     ipd_mm: float = 63.0
     in_body: RigidTransform = field(default_factory=RigidTransform)
@@ -123,6 +136,15 @@ class Glasses:
         m = self.markers_mm
         i, j = np.triu_indices(len(m), 1)
         return np.sort(np.linalg.norm(m[i] - m[j], axis=1))
+
+    def markers_at(self, rotation, position) -> np.ndarray:
+        """(n, 3) marker positions in metres for the glasses frame at ``rotation`` (3, 3, glasses
+        to the outer frame) and ``position`` (3,, metres) in that frame (room or tracker)."""
+        return self.markers_m @ np.asarray(rotation).T + np.asarray(position)
+
+    def target_at(self, rotation, position) -> np.ndarray:
+        """(3,) the layout's centroid (the head target) in metres for the same pose."""
+        return np.asarray(rotation) @ self.markers_m.mean(axis=0) + np.asarray(position)
 
 
 @dataclass(frozen=True)

@@ -56,10 +56,10 @@ import os
 from pathlib import Path
 
 from .fields import Problem, RigFileError
-from .model import (CALIBRATION_MODES, DEFAULT_SUPERVISOR_KEYS, DEVICE_CHOICES, DEVICE_FIELDS, HEAD_SOURCES,
-                    MODE_ROTATION, MODE_UP, PRESENTERS, SCHEMA_VERSION, SUPERVISOR_COMMANDS, Device, Devices,
-                    Display, FighterConfig, Glasses, HeadConfig, LogConfig, Rig, Screen, Supervisor,
-                    TrackerConfig, Vec3, with_changes)
+from .model import (CALIBRATION_MODES, DEFAULT_GLASSES_MM, DEFAULT_SUPERVISOR_KEYS, DEVICE_CHOICES,
+                    DEVICE_FIELDS, HEAD_SOURCES, MODE_ROTATION, MODE_UP, PRESENTERS, SCHEMA_VERSION,
+                    SUPERVISOR_COMMANDS, Device, Devices, Display, FighterConfig, Glasses, HeadConfig, LogConfig,
+                    Rig, Screen, Supervisor, TrackerConfig, Vec3, with_changes)
 from .validate import parse_rig, rig_from_dict
 from .writer import dump_rig, save_rig
 
@@ -98,8 +98,9 @@ def load_rig(name_or_path: str | os.PathLike) -> Rig:
     return parse_rig(text, str(path))
 
 
-__all__ = ["CALIBRATION_MODES", "DEFAULT_SUPERVISOR_KEYS", "DEVICE_CHOICES", "DEVICE_FIELDS", "HEAD_SOURCES",
-           "MODE_ROTATION", "MODE_UP", "PRESENTERS", "SCHEMA_VERSION", "SUPERVISOR_COMMANDS", "Device", "Devices",
-           "Display", "FighterConfig", "Glasses", "HeadConfig", "LogConfig", "Problem", "Rig", "RigFileError",
-           "Screen", "Supervisor", "TrackerConfig", "Vec3", "dump_rig", "load_rig", "parse_rig",
-           "resolve_rig_path", "rig_from_dict", "save_rig", "shipped_dir", "shipped_rigs", "with_changes"]
+__all__ = ["CALIBRATION_MODES", "DEFAULT_GLASSES_MM", "DEFAULT_SUPERVISOR_KEYS", "DEVICE_CHOICES",
+           "DEVICE_FIELDS", "HEAD_SOURCES", "MODE_ROTATION", "MODE_UP", "PRESENTERS", "SCHEMA_VERSION",
+           "SUPERVISOR_COMMANDS", "Device", "Devices", "Display", "FighterConfig", "Glasses", "HeadConfig",
+           "LogConfig", "Problem", "Rig", "RigFileError", "Screen", "Supervisor", "TrackerConfig", "Vec3",
+           "dump_rig", "load_rig", "parse_rig", "resolve_rig_path", "rig_from_dict", "save_rig", "shipped_dir",
+           "shipped_rigs", "with_changes"]

@@ -147,6 +147,47 @@ def _read_to_room(c: Checker, t: Mapping, mode: str | None) -> RigidTransform | 
     return RigidTransform(r, np.array(t_m))
 
 
+def layout_problem(markers_mm) -> str | None:
+    """Why a glasses marker layout (n, 3), millimetres, cannot be a tracked rigid body, or None
+    when it can: at least 3 finite markers, spanning 1..500 mm (so millimetres were given), no two
+    closer than 5 mm (the tracker could not separate them), not collinear."""
+    m = np.asarray(markers_mm, dtype=np.float64)
+    if m.ndim != 2 or m.shape[1] != 3:
+        return f"expected a list of [x, y, z] triples, got shape {m.shape}"
+    if len(m) < 3:
+        return f"a rigid body needs at least 3 markers, got {len(m)}"
+    if not np.all(np.isfinite(m)):
+        return "values must be finite"
+    d = np.linalg.norm(m[:, None] - m[None], axis=-1)
+    span = float(d.max())
+    i, j = np.triu_indices(len(m), 1)
+    if span < 1.0:
+        return f"the markers span only {span:.3g} mm: the layout is in millimetres (did you give metres?)"
+    if span > 500.0:
+        return f"the markers span {span:.0f} mm, more than glasses can (millimetres expected)"
+    if float(d[i, j].min()) < 5.0:
+        return f"two markers are {float(d[i, j].min()):.1f} mm apart (less than 5 mm: the tracker cannot separate them)"
+    if np.linalg.svd(m - m.mean(axis=0), compute_uv=False)[1] < 1.0:
+        return "the markers are collinear: the orientation is undefined"
+    return None
+
+
+def _check_signature(c: Checker, m: np.ndarray, head_tol_mm: float) -> None:
+    """Warnings for a legal layout that identifies poorly or is not centred."""
+    d = np.linalg.norm(m[:, None] - m[None], axis=-1)
+    i, j = np.triu_indices(len(m), 1)
+    sig = np.sort(d[i, j])
+    gap = float(np.diff(sig).min()) if len(sig) > 1 else math.inf
+    if gap < 2.0 * head_tol_mm:
+        c.warn("glasses.markers_mm", f"two marker distances differ by only {gap:.1f} mm "
+               f"(< 2 x head.match_tolerance_mm = {2 * head_tol_mm:g}): identification "
+               "from raw markers may be ambiguous")
+    centroid = m.mean(axis=0)
+    if float(np.linalg.norm(centroid)) > 1.0:
+        c.warn("glasses.markers_mm", f"the layout's centroid is {np.round(centroid, 1).tolist()} mm "
+               "from the glasses origin (calibrate glasses puts it at the origin)")
+
+
 def _read_glasses(c: Checker, doc: Mapping, head_tol_mm: float) -> Glasses | None:
     g = c.table(doc, "glasses", "glasses", required=True)
     if g is None:
@@ -156,34 +197,11 @@ def _read_glasses(c: Checker, doc: Mapping, head_tol_mm: float) -> Glasses | Non
     markers = c.get(g, "markers_mm", "glasses", "points")
     if markers is not None:
         m = np.array(markers).reshape(-1, 3)
-        if len(m) < 3:
-            c.bad("glasses.markers_mm", f"a rigid body needs at least 3 markers, got {len(m)}")
+        problem = layout_problem(m)
+        if problem is not None:
+            c.bad("glasses.markers_mm", problem)
         else:
-            d = np.linalg.norm(m[:, None] - m[None], axis=-1)
-            span = float(d.max())
-            i, j = np.triu_indices(len(m), 1)
-            if span < 1.0:
-                c.bad("glasses.markers_mm", f"the markers span only {span:.3g} mm: the layout is in "
-                      "millimetres (did you give metres?)")
-            elif span > 500.0:
-                c.bad("glasses.markers_mm", f"the markers span {span:.0f} mm, more than glasses can "
-                      "(millimetres expected)")
-            elif float(d[i, j].min()) < 5.0:
-                c.bad("glasses.markers_mm", f"two markers are {float(d[i, j].min()):.1f} mm apart "
-                      "(less than 5 mm: the tracker cannot separate them)")
-            elif np.linalg.svd(m - m.mean(axis=0), compute_uv=False)[1] < 1.0:
-                c.bad("glasses.markers_mm", "the markers are collinear: the orientation is undefined")
-            else:
-                sig = np.sort(d[i, j])
-                gap = float(np.diff(sig).min()) if len(sig) > 1 else math.inf
-                if gap < 2.0 * head_tol_mm:
-                    c.warn("glasses.markers_mm", f"two marker distances differ by only {gap:.1f} mm "
-                           f"(< 2 x head.match_tolerance_mm = {2 * head_tol_mm:g}): identification "
-                           "from raw markers may be ambiguous")
-                centroid = m.mean(axis=0)
-                if float(np.linalg.norm(centroid)) > 1.0:
-                    c.warn("glasses.markers_mm", f"the layout's centroid is {np.round(centroid, 1).tolist()} mm "
-                           "from the glasses origin (calibrate glasses puts it at the origin)")
+            _check_signature(c, m, head_tol_mm)
     eye = c.get(g, "eye_centre_mm", "glasses", "vec3")
     if eye is not None and markers is not None and len(markers) >= 3:
         dist = float(np.linalg.norm(np.array(eye) - np.array(markers).mean(axis=0)))

@@ -1,12 +1,13 @@
 """The glasses' marker constellation and what an optical tracker makes of it.
 
-:class:`GlassesBody` is the rigid layout: marker offsets in the glasses body frame (millimetres;
-X to the wearer's right, Y up, Z out of the back of the head, see :mod:`vrfighter.sim.head_motion`).
+:class:`GlassesBody` is the rig's glasses model (:class:`vrfighter.rig.model.Glasses`: marker offsets
+in the glasses frame, millimetres; X to the wearer's right, Y up, Z out of the back of the head, see
+:mod:`vrfighter.sim.head_motion`) with the DTrack body id the controller outputs it as.
 :class:`MarkerModel` says how the tracker sees it: Gaussian noise per coordinate, markers occluded
 for the whole run or dropping out at random, stray reflections, shuffled (non-persistent) ids.
 :func:`observe` applies the model to true marker positions with a given random generator, and
-:func:`fit_body` is what the controller does next: a least-squares rigid fit (Kabsch) of the layout
-to the markers it saw, which becomes the ``6d`` body.
+:func:`tracked_body` is what the controller does next: a least-squares rigid fit
+(:func:`vrfighter.geom.fit.kabsch`) of the layout to the markers it saw, which becomes the ``6d`` body.
 
 Everything here is pure: numpy in, numpy out, randomness only from the generator passed in.
 Positions inside are metres; the layout is given in millimetres because people measure it so.
@@ -15,91 +16,76 @@ Positions inside are metres; the layout is given in millimetres because people m
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
 
-from .head_motion import HeadPose
+from vrfighter.geom.fit import kabsch
+from vrfighter.rig.model import DEFAULT_GLASSES_MM, Glasses
+from vrfighter.rig.validate import layout_problem
 
-#: Default five-marker layout, mm in the glasses body frame, centroid at the origin: two markers on
-#: the temple arms, three on a small tree above the bridge, placed so that the ten pairwise distances
-#: differ by at least 11 mm (a constellation is identified by that signature, like an ART target).
-DEFAULT_GLASSES_MM = (
-    (-92.2, -33.8, 12.8),   # left temple
-    (76.8, -35.8, 16.8),    # right temple
-    (-40.2, 26.2, -6.2),    # tree, left
-    (53.8, 0.2, -21.2),     # tree, right front
-    (1.8, 43.2, -2.2),      # tree, top
-)
+from .head_motion import HeadPose
 
 
 class ConstellationError(ValueError):
     """A marker layout that cannot be a tracked rigid body (the message says which field and why)."""
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class GlassesBody:
-    """The glasses as a rigid body: ``markers_mm`` (n, 3), n >= 3, in the body frame.
+    """The rig's glasses (:class:`vrfighter.rig.model.Glasses`, the one model of the marker layout)
+    as the simulated controller outputs them: as DTrack body ``body_id`` (``6d`` id, 0-based).
 
-    ``body_id`` is the DTrack body number it is output as (``6d`` id, 0-based like DTrack's).
-    The body origin is the body-frame origin, whatever the layout's centroid; the *target* of
-    issue 8 is the layout's centroid under the pose (:meth:`target`).
+    Built from a layout ``markers_mm`` (n, 3), mm in the body frame (default: the shipped
+    :data:`~vrfighter.rig.model.DEFAULT_GLASSES_MM`), checked as a rig file's glasses are
+    (:func:`vrfighter.rig.validate.layout_problem`), or from a :class:`Glasses` itself. The body
+    origin is the glasses-frame origin, whatever the layout's centroid; the *target* of issue 8 is
+    the layout's centroid under the pose (:meth:`target`).
     """
 
-    markers_mm: np.ndarray = field(default_factory=lambda: np.array(DEFAULT_GLASSES_MM))
-    body_id: int = 0
+    glasses: Glasses
+    body_id: int
 
-    def __post_init__(self):
-        m = np.asarray(self.markers_mm, dtype=np.float64)
-        if m.ndim != 2 or m.shape[1] != 3:
-            raise ConstellationError(f"markers_mm: expected a list of [x, y, z] triples, got shape {m.shape}")
-        if m.shape[0] < 3:
-            raise ConstellationError(f"markers_mm: a rigid body needs at least 3 markers, got {m.shape[0]}")
-        if not np.all(np.isfinite(m)):
-            raise ConstellationError("markers_mm: values must be finite")
-        gaps = [float(np.linalg.norm(m[i] - m[j])) for i in range(len(m)) for j in range(i)]
-        if min(gaps) < 1.0:
-            raise ConstellationError("markers_mm: two markers less than 1 mm apart")
-        if np.linalg.svd(m - m.mean(axis=0), compute_uv=False)[1] < 1.0:
-            raise ConstellationError("markers_mm: the markers are collinear, orientation is undefined")
-        if self.body_id < 0:
-            raise ConstellationError(f"body_id: must be >= 0, got {self.body_id}")
-        m.setflags(write=False)
-        object.__setattr__(self, "markers_mm", m)
+    def __init__(self, markers_mm=DEFAULT_GLASSES_MM, body_id: int = 0):
+        if isinstance(markers_mm, Glasses):
+            glasses = markers_mm
+        else:
+            try:
+                m = np.asarray(markers_mm, dtype=np.float64)
+            except (TypeError, ValueError) as err:
+                raise ConstellationError(f"markers_mm: not a list of number triples ({err})") from None
+            problem = layout_problem(m)
+            if problem is not None:
+                raise ConstellationError(f"markers_mm: {problem}")
+            glasses = Glasses(m)
+        if body_id < 0:
+            raise ConstellationError(f"body_id: must be >= 0, got {body_id}")
+        object.__setattr__(self, "glasses", glasses)
+        object.__setattr__(self, "body_id", int(body_id))
 
     @classmethod
     def from_mapping(cls, table: Mapping) -> "GlassesBody":
         """From a rig-file table such as ``{"markers_mm": [[x, y, z], ...], "body_id": 0}``."""
         if "markers_mm" not in table:
             raise ConstellationError("markers_mm: missing")
-        try:
-            markers = np.array(table["markers_mm"], dtype=np.float64)
-        except (TypeError, ValueError) as err:
-            raise ConstellationError(f"markers_mm: not a list of number triples ({err})") from None
-        return cls(markers, int(table.get("body_id", 0)))
+        return cls(table["markers_mm"], int(table.get("body_id", 0)))
+
+    @property
+    def markers_mm(self) -> np.ndarray:
+        return self.glasses.markers_mm
 
     @property
     def count(self) -> int:
-        return int(self.markers_mm.shape[0])
-
-    @property
-    def markers_m(self) -> np.ndarray:
-        """(n, 3) layout in metres, body frame."""
-        return self.markers_mm / 1000.0
+        return self.glasses.count
 
     def markers_in_room(self, pose: HeadPose) -> np.ndarray:
         """(n, 3) true marker positions in metres, room frame, for a body pose in the room."""
-        return self.markers_m @ np.asarray(pose.rotation).T + np.asarray(pose.position)
+        return self.glasses.markers_at(pose.rotation, pose.position)
 
     def target(self, pose: HeadPose) -> np.ndarray:
         """(3,) the layout's centroid under ``pose``, metres, room frame (the head target)."""
-        return np.asarray(pose.rotation) @ self.markers_m.mean(axis=0) + np.asarray(pose.position)
-
-    def distance_signature_mm(self) -> np.ndarray:
-        """The sorted pairwise marker distances in mm (what identifies the constellation)."""
-        m = self.markers_mm
-        return np.sort([np.linalg.norm(m[i] - m[j]) for i in range(len(m)) for j in range(i)])
+        return self.glasses.target_at(pose.rotation, pose.position)
 
 
 @dataclass(frozen=True)
@@ -235,22 +221,6 @@ def observe(true_m: np.ndarray, model: MarkerModel, rng: np.random.Generator) ->
     return Observation(positions.reshape(-1, 3), source, visible)
 
 
-def fit_body(model_m: np.ndarray, seen_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares rigid fit (Kabsch): ``(R, t)`` with ``seen ≈ R @ model + t``.
-
-    ``model_m`` and ``seen_m`` are corresponding (m, 3) points, m >= 3, not collinear. Returns the
-    rotation (3, 3) with det +1 and the translation (3,) in the units of ``seen_m``.
-    """
-    a = np.asarray(model_m, dtype=np.float64)
-    b = np.asarray(seen_m, dtype=np.float64)
-    ca, cb = a.mean(axis=0), b.mean(axis=0)
-    h = (a - ca).T @ (b - cb)
-    u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    return r, cb - r @ ca
-
-
 def tracked_body(glasses: GlassesBody, obs: Observation, model: MarkerModel) -> HeadPose | None:
     """The body pose the controller reports from ``obs``, or None when too few markers were seen.
 
@@ -260,6 +230,6 @@ def tracked_body(glasses: GlassesBody, obs: Observation, model: MarkerModel) -> 
     seen = np.flatnonzero(obs.visible)
     if seen.size < model.min_markers:
         return None
-    r, t = fit_body(glasses.markers_m[seen], obs.body_markers)
+    r, t = kabsch(glasses.glasses.markers_m[seen], obs.body_markers)
     return HeadPose(t, r)
 

@@ -26,7 +26,8 @@ from vrfighter.rig.geometry import RigidTransform
 from vrfighter.rig.head import HeadSolver
 from vrfighter.rig.rigfile import MODE_ROTATION, load_rig, save_rig
 from vrfighter.runtime import cmd_calibrate
-from vrfighter.sim.constellation import DEFAULT_GLASSES_MM, MarkerModel
+from vrfighter.rig.model import DEFAULT_GLASSES_MM
+from vrfighter.sim.constellation import MarkerModel
 from vrfighter.sim.head_motion import HeadPose, StandingSway, head_rotation
 from vrfighter.sim.room import TrackerToRoom
 from vrfighter.sim.tracker import SimConfig, SimTracker

@@ -20,7 +20,8 @@ from vrfighter.geom.fit_unrolled import kabsch_small
 from vrfighter.rig.geometry import RigidTransform
 from vrfighter.rig.head import HeadSolver, HeadStatus, HeadTracker, MarkerMatcher, eyes_of
 from vrfighter.rig.rigfile import Glasses, HeadConfig, TrackerConfig, load_rig
-from vrfighter.sim.constellation import DEFAULT_GLASSES_MM, MarkerModel
+from vrfighter.rig.model import DEFAULT_GLASSES_MM
+from vrfighter.sim.constellation import MarkerModel
 from vrfighter.sim.head_motion import RandomWalk, ScriptedDodge, StandingSway
 from vrfighter.sim.room import TrackerToRoom
 from vrfighter.sim.tracker import SimConfig, SimTracker

@@ -57,7 +57,7 @@ def test_shipped_rig_contents_match_the_issue():
 
 
 def test_shipped_glasses_are_the_simulators_layout():
-    from vrfighter.sim.constellation import DEFAULT_GLASSES_MM
+    from vrfighter.rig.model import DEFAULT_GLASSES_MM
     for name in shipped_rigs():
         assert np.array_equal(load_rig(name).glasses.markers_mm, np.array(DEFAULT_GLASSES_MM))
 

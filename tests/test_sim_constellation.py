@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from vrfighter.sim.constellation import (DEFAULT_GLASSES_MM, ConstellationError, GlassesBody, MarkerModel,
-                               fit_body, observe, parse_marker_indices, tracked_body)
+from vrfighter.rig.model import DEFAULT_GLASSES_MM
+from vrfighter.rig.rigfile import load_rig
+from vrfighter.sim.constellation import (ConstellationError, GlassesBody, MarkerModel, observe, parse_marker_indices,
+                                         tracked_body)
 from vrfighter.sim.head_motion import HeadPose
 from vrfighter.sim.room import TrackerToRoom
 
@@ -18,7 +20,7 @@ def test_default_layout_is_five_asymmetric_markers_centred_on_the_origin():
     g = GlassesBody()
     assert g.count == 5
     assert np.allclose(g.markers_mm.mean(axis=0), 0.0, atol=1e-9)
-    sig = g.distance_signature_mm()
+    sig = g.glasses.distance_signature_mm()
     assert np.diff(sig).min() > 10.0              # identifiable by its distance signature
     assert 100.0 < sig.max() < 200.0               # glasses-sized
     # the target (layout centroid) is the body origin for the default layout
@@ -90,16 +92,17 @@ def test_dropout_strays_and_shuffle():
     assert len(orders) > 5
 
 
-def test_fit_body_recovers_a_rigid_motion():
-    rng = np.random.default_rng(1)
-    model = rng.normal(size=(6, 3))
-    r = Rotation.random(random_state=3).as_matrix()
-    t = np.array([1.0, -2.0, 0.5])
-    r_fit, t_fit = fit_body(model, model @ r.T + t)
-    assert np.allclose(r_fit, r, atol=1e-12) and np.allclose(t_fit, t, atol=1e-12)
-    # a reflection in the data never produces an improper rotation
-    r_ref, _ = fit_body(model, model * [1, 1, -1])
-    assert np.linalg.det(r_ref) == pytest.approx(1.0)
+def test_the_glasses_are_the_rigs_model():
+    rig = load_rig("laptop")
+    g = GlassesBody(rig.glasses, 4)
+    assert g.glasses is rig.glasses and g.body_id == 4
+    assert np.array_equal(GlassesBody().markers_mm, np.array(DEFAULT_GLASSES_MM))
+    assert np.array_equal(GlassesBody(rig.glasses.markers_mm).markers_in_room(POSE),
+                          rig.glasses.markers_at(POSE.rotation, POSE.position))
+    with pytest.raises(ConstellationError, match="5 mm"):      # the rig file's own layout check
+        GlassesBody([[0, 0, 0], [2, 0, 0], [0, 60, 0], [0, 0, 40]])
+    with pytest.raises(ConstellationError, match="body_id"):
+        GlassesBody(body_id=-1)
 
 
 def test_parse_marker_indices():
