@@ -17,11 +17,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vrfighter.rig.model import MODE_ROTATION
+
 #: Normal calibration (Z up) with the angle's long arm along the wall: tracker X = room X,
-#: tracker Y = into the wall (room -Z), tracker Z = room Y. Columns are the tracker axes in the room.
-NORMAL_ROTATION = ((1.0, 0.0, 0.0),
-                   (0.0, 0.0, 1.0),
-                   (0.0, -1.0, 0.0))
+#: tracker Y = into the wall (room -Z), tracker Z = room Y. Columns are the tracker axes in the room
+#: (the rig file's default for that mode, :data:`vrfighter.rig.model.MODE_ROTATION`).
+NORMAL_ROTATION = MODE_ROTATION["normal"]
 
 
 @dataclass(frozen=True, eq=False)
