@@ -13,6 +13,7 @@ import re
 from dataclasses import dataclass
 from typing import Mapping
 
+
 @dataclass(frozen=True)
 class Problem:
     """One bad field: its dotted name (``screens[1].upper_left``) and why."""

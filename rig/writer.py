@@ -18,7 +18,8 @@ import numpy as np
 from vrfighter.geom.atomic import backup_copy, write_text_atomic
 
 from .geometry import RigidTransform
-from .model import (DEVICE_FIELDS, Device, PRESENTERS, Rig, SCHEMA_VERSION, SUPERVISOR_COMMANDS)
+from .model import (DEVICE_FIELDS, PRESENTERS, SCHEMA_VERSION, SUPERVISOR_COMMANDS, Device, Devices, Glasses,
+                    HeadConfig, Rig, TrackerConfig)
 from .validate import parse_rig
 
 
@@ -68,7 +69,17 @@ def dump_rig(rig: Rig, header: str | None = None) -> str:
     if rig.description:
         w(f"description = {_fmt(rig.description)}")
     w(f"schema = {SCHEMA_VERSION}")
-    t = rig.tracker
+    _tracker(w, rig.tracker)
+    _glasses(w, rig.glasses)
+    _head(w, rig.head)
+    _display(w, rig)
+    _fighter_supervisor_log(w, rig)
+    _devices(w, rig.devices)
+    return "\n".join(out) + "\n"
+
+
+def _tracker(w, t: TrackerConfig) -> None:
+    """``[tracker]`` and ``[tracker.to_room]``."""
     w("")
     w("# DTrack output: UDP port, optional multicast group; glasses body id as numbered in DTrack")
     w("[tracker]")
@@ -88,7 +99,10 @@ def dump_rig(rig: Rig, header: str | None = None) -> str:
     w("[tracker.to_room]")
     w(f"rotation = {_rows(t.to_room.rotation)}")
     w(f"translation_m = {_fmt(_round(t.to_room.translation, 7))}")
-    g = rig.glasses
+
+
+def _glasses(w, g: Glasses) -> None:
+    """``[glasses]`` and, unless the identity, ``[glasses.in_body]``."""
     w("")
     w("# glasses frame, mm: X to the wearer's right, Y up, Z out of the back of the head")
     w("[glasses]")
@@ -104,7 +118,10 @@ def dump_rig(rig: Rig, header: str | None = None) -> str:
         w("[glasses.in_body]")
         w(f"rotation = {_rows(g.in_body.rotation)}")
         w(f"translation_mm = {_fmt(_round(g.in_body.translation * 1000.0, 4))}")
-    h = rig.head
+
+
+def _head(w, h: HeadConfig) -> None:
+    """``[head]`` and its two filter tables."""
     w("")
     w("# head target from the glasses: source auto = the 6d body when sent, else the 3d markers")
     w("[head]")
@@ -123,6 +140,10 @@ def dump_rig(rig: Rig, header: str | None = None) -> str:
         w(f"beta = {_fmt(f.beta)}")
         w(f"d_cutoff_hz = {_fmt(f.d_cutoff_hz)}")
         w(f"enabled = {_fmt(f.enabled)}")
+
+
+def _display(w, rig: Rig) -> None:
+    """``[display]`` and every ``[[screens]]``."""
     d = rig.display
     w("")
     w(f"# stereo: {' | '.join(PRESENTERS)}")
@@ -148,6 +169,10 @@ def dump_rig(rig: Rig, header: str | None = None) -> str:
         if s.presenter:
             w(f"presenter = {_fmt(s.presenter)}")
         w(f"fullscreen = {_fmt(s.fullscreen)}")
+
+
+def _fighter_supervisor_log(w, rig: Rig) -> None:
+    """``[fighter]``, ``[supervisor.keys]`` and ``[log]``."""
     f = rig.fighter
     w("")
     w("[fighter]")
@@ -166,8 +191,12 @@ def dump_rig(rig: Rig, header: str | None = None) -> str:
     w("[log]")
     w(f"directory = {_fmt(rig.log.directory)}   # relative to the working directory")
     w(f"csv = {_fmt(rig.log.csv)}")
+
+
+def _devices(w, devices: Devices) -> None:
+    """The device tables in use or configured."""
     for name in DEVICE_FIELDS:
-        dev: Device = getattr(rig.devices, name)
+        dev: Device = getattr(devices, name)
         if not dev.enabled and not dev.options:
             continue
         w("")
@@ -186,7 +215,6 @@ def dump_rig(rig: Rig, header: str | None = None) -> str:
             w(f"[devices.{name}.{k}]")
             for kk, vv in table.items():
                 w(f"{_key(kk)} = {_fmt(vv)}")
-    return "\n".join(out) + "\n"
 
 
 def save_rig(rig: Rig, path: str | os.PathLike, header: str | None = None, backup: bool = True) -> Path | None:
