@@ -21,11 +21,13 @@ from vrfighter.calibration.room import detect_mode, match_points, register_room
 from vrfighter.calibration.screens import fit_rectangle
 from vrfighter.drivers.dtrack import Frame, Marker, Tool, encode
 from vrfighter.drivers.recording import RecordingWriter
-from vrfighter.rig.geometry import RigidTransform, rotation_angle_deg
+from vrfighter.geom.rotation import rotation_angle_deg
+from vrfighter.rig.geometry import RigidTransform
 from vrfighter.rig.head import HeadSolver
 from vrfighter.rig.rigfile import MODE_ROTATION, load_rig, save_rig
+from vrfighter.rig.model import DEFAULT_GLASSES_MM
 from vrfighter.runtime import cli
-from vrfighter.sim.constellation import DEFAULT_GLASSES_MM, MarkerModel
+from vrfighter.sim.constellation import MarkerModel
 from vrfighter.sim.head_motion import HeadPose, StandingSway, head_rotation
 from vrfighter.sim.room import TrackerToRoom
 from vrfighter.sim.tracker import SimConfig, SimTracker
