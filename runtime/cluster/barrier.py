@@ -3,13 +3,14 @@
 The master's I/O thread feeds it what happens (:meth:`SwapBarrier.open` when a frame state is
 published, :meth:`SwapBarrier.receive` for each node message, :meth:`SwapBarrier.tick` when the
 next deadline comes) with the time ``now`` (monotonic seconds), and sends what it returns:
-:class:`~.protocol.Swap` releases and :class:`Event` s (``node_joined``, ``node_lost``,
-``node_late``).
+:class:`~.protocol.Swap` releases and :class:`Event` s (``node_joined``, ``node_ready``,
+``node_lost``, ``node_late``).
 
 Rules
 -----
 - A node *joins* with its first message (``hello`` normally) and is *lost* when nothing came
-  from it for ``lost_after_s`` or it said ``bye``. A node restarted under the same name comes
+  from it for ``lost_after_s`` (``join_grace_s`` before its first ``ready``: creating a GL
+  context blocks a node for a while) or it said ``bye``. A node restarted under the same name comes
   back with a new ``inst``: the old one is reported lost (``restarted``) and the new one joined.
 - A node takes part in the barrier once it has said ``ready`` once (a node still loading its
   renderer does not hold the others back).
@@ -27,12 +28,15 @@ from .protocol import NodeMessage, Swap
 
 DEFAULT_DEADLINE_S = 0.008
 DEFAULT_LOST_AFTER_S = 0.4
+#: Silence after which a node that never said ready (still loading its renderer) is lost, s.
+DEFAULT_JOIN_GRACE_S = 15.0
 
 
 @dataclass(frozen=True)
 class Event:
     """A membership or barrier event: ``name`` is ``node_joined``, ``node_lost`` or
-    ``node_late``; ``node`` the node's name; ``fields`` extra detail (screens, reason, frame)."""
+    ``node_late``, ``node_ready`` (its first ready: it takes part in the barrier from now on;
+    ``cluster_error`` from the master's I/O thread); ``node`` the node's name; ``fields`` extra detail (screens, reason, frame)."""
 
     name: str
     node: str
@@ -68,11 +72,12 @@ class SwapBarrier:
     releases every frame at once (no waiting; nodes then swap when the state arrives)."""
 
     def __init__(self, deadline_s: float = DEFAULT_DEADLINE_S, lost_after_s: float = DEFAULT_LOST_AFTER_S,
-                 enabled: bool = True):
+                 enabled: bool = True, join_grace_s: float = DEFAULT_JOIN_GRACE_S):
         if not deadline_s > 0 or not lost_after_s > 0:
             raise ValueError("deadline_s and lost_after_s must be > 0")
         self.deadline_s = float(deadline_s)
         self.lost_after_s = float(lost_after_s)
+        self.join_grace_s = max(float(join_grace_s), self.lost_after_s)
         self.enabled = enabled
         self.members: dict[str, Member] = {}
         self.pending: _Open | None = None
@@ -87,7 +92,7 @@ class SwapBarrier:
         out = self._expire(now)
         if self.pending is not None:
             out += self._release(now, "superseded")
-        expected = {m.name for m in self.members.values() if m.in_barrier}
+        expected = {m.name for m in self.members.values() if m.in_barrier} if self.enabled else set()
         self.pending = _Open(frame, now, expected)
         if not self.enabled or not expected:
             out += self._release(now, "all")
@@ -114,6 +119,8 @@ class SwapBarrier:
         if msg.kind == "bye":
             return out + self._lose(m, now, "bye")
         if msg.kind == "ready":
+            if not m.in_barrier:
+                out.append(Event("node_ready", m.name, {"frame": msg.frame}))
             m.in_barrier = True
             m.ready_frames += 1
             p = self.pending
@@ -137,7 +144,7 @@ class SwapBarrier:
         if self.pending is not None:
             t = min(t, self.pending.opened_at + self.deadline_s)
         for m in self.members.values():
-            t = min(t, m.last_seen + self.lost_after_s)
+            t = min(t, m.last_seen + (self.lost_after_s if m.in_barrier else self.join_grace_s))
         return t
 
     # ---- internals
@@ -145,7 +152,7 @@ class SwapBarrier:
     def _expire(self, now: float) -> list:
         out = []
         for m in list(self.members.values()):
-            if now - m.last_seen > self.lost_after_s:
+            if now - m.last_seen > (self.lost_after_s if m.in_barrier else self.join_grace_s):
                 out += self._lose(m, now, "silent")
         return out
 

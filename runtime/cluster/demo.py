@@ -46,16 +46,17 @@ class MasterLoopResult:
 def master_loop(master, rate_hz: float, duration_s: float, *, stop: threading.Event | None = None,
                 state_at: Callable[[int, float], FrameState] = demo_state,
                 on_frame: Callable[[int, float], object] | None = None,
-                clock: Callable[[], float] = time.monotonic) -> MasterLoopResult:
+                clock: Callable[[], float] = time.monotonic, first_frame: int = 0) -> MasterLoopResult:
     """Publish ``state_at(k, t)`` every ``1/rate_hz`` s for ``duration_s`` s (clock-paced, sleeps
-    between frames). ``on_frame(k, t)`` runs after each publish (tests kill nodes from it)."""
+    between frames), frame ids counting from ``first_frame``. ``on_frame(k, t)`` runs after each
+    publish (tests kill nodes from it)."""
     stop = stop or threading.Event()
     period = 1.0 / rate_hz
     res = MasterLoopResult()
     t0 = clock()
     due = t0
     last = None
-    k = 0
+    k = first_frame
     while not stop.is_set():
         now = clock()
         if now < due:
@@ -75,5 +76,5 @@ def master_loop(master, rate_hz: float, duration_s: float, *, stop: threading.Ev
         due += period
         if clock() - due > period:       # fell behind: restart the schedule, do not burst
             due = clock()
-    res.frames = k
+    res.frames = k - first_frame
     return res

@@ -98,7 +98,7 @@ class ClusterNode:
         self._send(NodeMessage("ready", self.name, self.inst, frame=frame, latency_s=latency_s, shown=shown))
 
     def heartbeat(self, shown=None) -> None:
-        self._send(NodeMessage("hb", self.name, self.inst, shown=shown))
+        self._send(NodeMessage("hb", self.name, self.inst, screens=self.screens, shown=shown))
 
     def receive(self, timeout_s: float) -> list:
         """Wait up to ``timeout_s`` for a message, then take every queued one. Returns
