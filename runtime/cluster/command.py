@@ -11,6 +11,7 @@ frame states it receives and swaps when the master releases each frame. Exit 0 a
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import signal
 import sys
@@ -50,6 +51,29 @@ def node_command(args) -> int:
     except ClusterUnavailable as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    from .config import quick_cluster
+    from .node import ClusterNode
+
+    node = None
+    try:
+        quick, names = quick_cluster(args.rig)
+        screens = args.screen or list(quick.nodes.get(args.name or "", ()))
+        if screens and all(s in names for s in screens):
+            if args.master:
+                quick = dataclasses.replace(quick, master=args.master)
+            name = args.name or quick.node_of_screen(screens[0]) or "+".join(screens)
+            node = ClusterNode(quick, name, screens, state_endpoint=args.state_endpoint,
+                               control_endpoint=args.control_endpoint).start()
+    except Exception:   # noqa: BLE001 - the full load below reports every problem properly
+        node = None
+    try:
+        return _run(args, node)
+    finally:
+        if node is not None and node._dealer is not None:
+            node.close()
+
+
+def _run(args, node) -> int:
     from vrfighter.rig.rigfile import RigFileError
 
     from .config import ClusterConfigError, load_rig_and_cluster
@@ -70,7 +94,7 @@ def node_command(args) -> int:
             result = run_node(rig, screens, args.master, args.headless, args.duration, config=config,
                               name=args.name, stop=stop, eye_width=args.eye_width,
                               state_endpoint=args.state_endpoint, control_endpoint=args.control_endpoint,
-                              render=not args.no_render)
+                              render=not args.no_render, node=node)
         except KeyboardInterrupt:
             return 0
         finally:

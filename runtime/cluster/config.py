@@ -246,3 +246,17 @@ def load_rig_and_cluster(name_or_path):
         raise RigFileError([Problem("", f"not valid TOML: {err}")], str(path)) from None
     rig = rig_from_dict(doc, str(path))
     return rig, cluster_from_dict(table, [s.name for s in rig.screens], path.parent, str(path))
+
+
+def quick_cluster(name_or_path) -> tuple[ClusterConfig, list[str]]:
+    """``(ClusterConfig, screen names)`` from a rig file with the TOML reader alone (no numpy, no
+    rig validation), so a node can say hello to the master before it loads anything heavy. The
+    full :func:`load_rig_and_cluster` still follows and reports any error properly."""
+    path = Path(name_or_path).expanduser()
+    if not path.is_file():
+        # the shipped rigs, as rig.rigfile.resolve_rig_path finds them (calibration/rigs)
+        path = Path(__file__).resolve().parents[2] / "calibration" / "rigs" / f"{name_or_path}.toml"
+    doc, table = split_rig_text(path.read_text(encoding="utf-8"), str(path))
+    names = [s.get("name") for s in doc.get("screens", []) if isinstance(s, Mapping)]
+    names = [n for n in names if isinstance(n, str)]
+    return cluster_from_dict(table, names, path.parent, str(path)), names

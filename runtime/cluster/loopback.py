@@ -103,6 +103,7 @@ def run_loopback(nodes: int = 4, *, rate_hz: float = 60.0, duration_s: float = 4
 
             warm = master_loop(master, rate_hz, warmup_s, stop=stop_warm, on_frame=warm_check)
             in_barrier.set()
+            master.reset_stats()
             victim = names[0]
             state = {"killed": False, "restarted": False}
             t_start = time.monotonic()

@@ -157,6 +157,14 @@ class ClusterMaster:
             return {m.name: {"screens": list(m.screens), "late": m.late, "in_barrier": m.in_barrier}
                     for m in self.barrier.members.values()}
 
+    def reset_stats(self) -> None:
+        """Forget the figures so far (the bench calls it after the warm-up)."""
+        with self._lock:
+            self.swaplog = SwapLog()
+            self.barrier.released = self.barrier.released_by_deadline = 0
+            self.late_total = 0
+            self.published = 0
+
     def stats(self, nodes: int | None = None) -> dict:
         """Figures so far: fan-out latency and swap skew (median, p99, seconds), frames where all
         ``nodes`` nodes (default: the live ones) showed the same frame id, late and dropped counts."""

@@ -20,12 +20,15 @@ import statistics
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 from . import require
 from .config import ClusterConfig
 from .protocol import TOPIC_STATE, TOPIC_SWAP, NodeMessage, decode_swap, encode_node, unpack_time
-from .state import FrameState, StateError, decode_state
+from .wire import StateError
+
+if TYPE_CHECKING:
+    from .state import FrameState
 
 
 class ClusterNode:
@@ -104,6 +107,8 @@ class ClusterNode:
         """Wait up to ``timeout_s`` for a message, then take every queued one. Returns
         ``("state", FrameState, latency s)`` and ``("swap", Swap)`` tuples in arrival order;
         malformed messages are dropped and counted in :attr:`dropped`."""
+        from .state import decode_state
+
         zmq = self.zmq
         out = []
         if not self._sub.poll(max(0, int(timeout_s * 1e3 + 0.999))):
@@ -175,8 +180,8 @@ def node_loop(node: ClusterNode, renderer, *, duration_s: float | None = None,
     stop = stop or threading.Event()
     res = result or NodeResult(node.name, started_at=clock())
     end = None if duration_s is None else res.started_at + duration_s
-    newest: tuple[FrameState, float] | None = None
-    pending: FrameState | None = None
+    newest: "tuple[FrameState, float] | None" = None
+    pending: "FrameState | None" = None
     pending_until = 0.0
     last_drawn = -1
     released_up_to = -1          # the highest swap frame seen
@@ -191,6 +196,8 @@ def node_loop(node: ClusterNode, renderer, *, duration_s: float | None = None,
             wake = min(wake, end)
         if newest is not None and pending is None and newest[0].frame_id > last_drawn:
             wake = now
+        if pending is not None and released_up_to >= pending.frame_id:
+            wake = now
         for msg in node.receive(max(0.0, wake - now)):
             if msg[0] == "state":
                 state = msg[1]
@@ -204,6 +211,11 @@ def node_loop(node: ClusterNode, renderer, *, duration_s: float | None = None,
             else:
                 released_up_to = max(released_up_to, msg[1].frame)
         now = clock()
+        if pending is not None and released_up_to > pending.frame_id and newest[0].frame_id > pending.frame_id:
+            # behind by a frame or more: showing the drawn frame now would show an old frame at a
+            # newer swap; skip to the newest state instead (drawn below, shown at once)
+            res.skipped += 1
+            pending = None
         if pending is not None:
             released = released_up_to >= pending.frame_id
             if released or now >= pending_until or not cfg.barrier:
@@ -240,7 +252,7 @@ def run_node(rig, screen_names: Sequence[str], master_addr: str | None = None, h
              duration: float | None = None, *, config: ClusterConfig | None = None, name: str | None = None,
              stop: threading.Event | None = None, eye_width: int = 320, stereo: str | None = None,
              state_endpoint: str | None = None, control_endpoint: str | None = None,
-             render: bool = True, on_swap=None, context=None) -> NodeResult:
+             render: bool = True, on_swap=None, context=None, node: ClusterNode | None = None) -> NodeResult:
     """Run a render node for ``screen_names`` of ``rig`` (a :class:`vrfighter.rig.rigfile.Rig`, or
     anything with ``screens`` and optionally ``display``) until ``duration`` seconds passed or
     ``stop`` is set; the CLI's ``vrfighter node``.
@@ -250,7 +262,8 @@ def run_node(rig, screen_names: Sequence[str], master_addr: str | None = None, h
     (default: the config's node for the first screen, else the screens joined by ``+``);
     ``headless``: draw offscreen on EGL at ``eye_width`` pixels per eye (mono unless ``stereo``
     says otherwise), else open a window in the rig's stereo mode (``stereo`` overrides);
-    ``render=False``: no GL at all (protocol tests)."""
+    ``render=False``: no GL at all (protocol tests). ``node``: an already started
+    :class:`ClusterNode` (the CLI starts it before loading the rig so the master sees it at once)."""
     import dataclasses
 
     from .screens import ScreenSet, eye_size_for, pick_screens
@@ -261,8 +274,9 @@ def run_node(rig, screen_names: Sequence[str], master_addr: str | None = None, h
         config = dataclasses.replace(config, master=master_addr)
     name = name or config.node_of_screen(screens[0].name) or "+".join(s.name for s in screens)
     display = getattr(rig, "display", None)
-    node = ClusterNode(config, name, [s.name for s in screens], context=context, state_endpoint=state_endpoint,
-                       control_endpoint=control_endpoint).start()
+    if node is None:
+        node = ClusterNode(config, name, [s.name for s in screens], context=context, state_endpoint=state_endpoint,
+                           control_endpoint=control_endpoint).start()
     result = NodeResult(name, started_at=node.clock())
     renderer = _NullRenderer()
     ctx = window = None

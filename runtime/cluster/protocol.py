@@ -21,7 +21,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 
-from .state import StateError, unpack_limited
+from .wire import StateError, unpack_limited
 
 TOPIC_STATE = b"S"
 TOPIC_SWAP = b"W"

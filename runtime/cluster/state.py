@@ -23,26 +23,19 @@ from typing import Mapping
 
 import numpy as np
 
+from .wire import MAX_MESSAGE_BYTES, MAX_TEXT, StateError, unpack_limited
+
+__all__ = ["VERSION", "MAX_MESSAGE_BYTES", "FrameState", "Hud", "StateError", "encode_state", "decode_state",
+           "to_wire", "from_wire"]
+
 #: The wire format's version; a message of another version is dropped (and counted).
 VERSION = 1
-#: Largest encoded state accepted, bytes (a 100-joint fighter with a long HUD is ~3 kB).
-MAX_MESSAGE_BYTES = 64 * 1024
 #: Most joints a fighter may have.
 MAX_JOINTS = 256
-#: Longest text field (character, HUD strings, scene values), characters.
-MAX_TEXT = 200
 #: Most entries in the scene map.
 MAX_SCENE_ITEMS = 32
 
 Vec3 = tuple[float, float, float]
-
-
-class StateError(ValueError):
-    """A message that is not a valid frame state; ``field`` names the offending field."""
-
-    def __init__(self, field_name: str, reason: str):
-        self.field = field_name
-        super().__init__(f"{field_name}: {reason}" if field_name else reason)
 
 
 @dataclass(frozen=True)
@@ -203,24 +196,6 @@ def from_wire(doc) -> FrameState:
     return FrameState(frame_id, t, left, right, joints, parents, _text(doc.get("ch"), "ch"),
                       _vec3(doc.get("co"), "co", optional=True), _vec3(doc.get("ht"), "ht", optional=True),
                       _vec3(doc.get("st"), "st", optional=True), hud_state, dict(scene))
-
-
-def unpack_limited(data: bytes):
-    """msgpack bytes -> object, refusing oversized input before reading it and bounding every
-    container (needs msgpack). Raises :class:`StateError`."""
-    import msgpack
-
-    if not isinstance(data, (bytes, bytearray, memoryview)):
-        raise StateError("", "expected bytes")
-    if len(data) > MAX_MESSAGE_BYTES:
-        raise StateError("", f"message of {len(data)} bytes (at most {MAX_MESSAGE_BYTES})")
-    try:
-        return msgpack.unpackb(bytes(data), raw=False, strict_map_key=True, max_bin_len=MAX_MESSAGE_BYTES,
-                               max_str_len=MAX_TEXT * 4, max_array_len=64, max_map_len=64, max_ext_len=0)
-    except StateError:
-        raise
-    except Exception as err:   # msgpack raises several unrelated types for bad bytes
-        raise StateError("", f"not msgpack: {type(err).__name__}: {err}") from None
 
 
 def decode_state(data: bytes) -> FrameState:
