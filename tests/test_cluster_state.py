@@ -11,8 +11,8 @@ from hypothesis import given, settings, strategies as st  # noqa: E402
 
 from vrfighter.runtime.cluster.protocol import (NodeMessage, Swap, decode_node, decode_swap, encode_node,  # noqa: E402
                                                 encode_swap)
-from vrfighter.runtime.cluster.state import (MAX_MESSAGE_BYTES, FrameState, Hud, StateError, decode_state,  # noqa: E402
-                                             encode_state, to_wire)
+from vrfighter.runtime.cluster.state import (MAX_MESSAGE_BYTES, FrameState, Hud, StateError, decode_state,  # noqa: E402, I001
+                                             encode_state, from_session, to_wire)
 
 
 def _state(**kw) -> FrameState:
@@ -97,3 +97,13 @@ def test_control_messages_round_trip_and_validate():
                 {"k": "hb", "node": "", "inst": 1}, {"k": "hb", "node": "a", "inst": -2}):
         with pytest.raises(StateError):
             decode_node(msgpack.packb(bad))
+
+
+def test_from_session_takes_the_render_steps_values():
+    from vrfighter.runtime.render.hud import HudState
+
+    s = from_session(3, 0.05, (np.array([-0.03, 1.6, 1.5]), np.array([0.03, 1.6, 1.5])), np.zeros((2, 3)),
+                     np.array([-1, 0]), "Bruce", head_target=np.array([0.0, 1.65, 1.5]),
+                     hud=HudState(16.0, "ok", "guard", "Bruce", None), scene={"paused": True})
+    back = decode_state(encode_state(s))
+    assert back == s and back.hud.tracker == "ok" and back.strike_target is None and back.scene == {"paused": True}

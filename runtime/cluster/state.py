@@ -26,7 +26,7 @@ import numpy as np
 from .wire import MAX_MESSAGE_BYTES, MAX_TEXT, StateError, unpack_limited
 
 __all__ = ["VERSION", "MAX_MESSAGE_BYTES", "FrameState", "Hud", "StateError", "encode_state", "decode_state",
-           "to_wire", "from_wire"]
+           "to_wire", "from_wire", "from_session"]
 
 #: The wire format's version; a message of another version is dropped (and counted).
 VERSION = 1
@@ -79,6 +79,22 @@ class FrameState:
         return (encode_state(self) == encode_state(other))
 
     __hash__ = None  # type: ignore[assignment]
+
+
+def from_session(frame_id: int, t: float, eyes, positions, parents, character: str, *, colour=None,
+                 head_target=None, strike_target=None, hud=None, scene: Mapping[str, object] | None = None
+                 ) -> FrameState:
+    """The state of one session frame, from what the session's frame loop has at its render
+    step: ``eyes`` = ``(left, right)`` (room, m; ``render.live.eyes_or_rest``), the animator's
+    ``positions (J, 3)``/``parents``, the character's name and colour, the head and strike
+    targets (room, m, or None), a ``render.hud.HudState`` (or None) and small scene flags."""
+    left, right = eyes
+    h = Hud() if hud is None else Hud(hud.frame_time_ms, str(hud.tracker), str(hud.fighter), str(hud.character),
+                                      hud.strike_error_m)
+    vec = (lambda v: None if v is None else tuple(float(x) for x in v))
+    return FrameState(int(frame_id), float(t), vec(left), vec(right), np.asarray(positions, dtype=np.float64),
+                      np.asarray(parents), str(character or ""), vec(colour), vec(head_target), vec(strike_target),
+                      h, dict(scene or {}))
 
 
 # ---------------------------------------------------------------------------------------------
