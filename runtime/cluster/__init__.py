@@ -1,6 +1,7 @@
 """The CAVE cluster: one master (tracker, fighter, log) publishes a frame state per frame over
 ZeroMQ; render nodes draw their screens from it and swap together at a software barrier.
 
+- :mod:`.wire`: the bounded msgpack reader every message goes through;
 - :mod:`.state`: the frame state and its versioned msgpack codec (validated on decode);
 - :mod:`.protocol`: the small control messages (hello, ready, heartbeat, bye, swap);
 - :mod:`.barrier`: membership and the swap barrier as a pure state machine (no sockets, no clock);
@@ -9,7 +10,11 @@ ZeroMQ; render nodes draw their screens from it and swap together at a software 
 - :mod:`.master`: :class:`ClusterMaster`, the PUB/ROUTER shell with its I/O thread;
 - :mod:`.node`: :class:`ClusterNode` (SUB/DEALER shell) and :func:`run_node`;
 - :mod:`.screens`: draws a frame state on some of the rig's screens (headless or windowed);
-- :mod:`.unfold`: every screen of one frame laid out unfolded, to check that the edges meet.
+- :mod:`.unfold`: every screen of one frame laid out unfolded, to check that the edges meet;
+- :mod:`.command`: the ``node`` subcommand's arguments and handler (``python -m
+  vrfighter.runtime.cluster node`` until the CLI registers ``vrfighter node``);
+- :mod:`.demo` and :mod:`.loopback`: a stand-in master loop, and a master with node
+  subprocesses on 127.0.0.1 (the tests and ``bench/bench_cluster.py``).
 
 pyzmq and msgpack are optional (``pip install 'vrfighter[cluster]'``); :func:`require` imports
 them and turns their absence into one :class:`ClusterUnavailable` line.

@@ -92,7 +92,8 @@ class ScreenSet:
         self.swap_eyes = swap_eyes
         self.near, self.far = near, far
         self.presenter = make_presenter(stereo, ctx)
-        self.scene = Scene(ctx, list(all_screens) or self.screens, grid=grid)
+        # wall views never show the HUD (operator views only): no glyph atlas to make at start-up
+        self.scene = Scene(ctx, list(all_screens) or self.screens, grid=grid, hud=False)
         if window is not None:
             self.targets = [window.target()]
         else:
