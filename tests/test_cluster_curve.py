@@ -69,8 +69,11 @@ def test_a_keyed_node_works_and_strangers_get_nothing_through(keyed):
             time.sleep(0.2)
             for dealer, name in ((plain_dealer, "intruder"), (keyed_dealer, "intruder2")):
                 for k in range(5):
-                    dealer.send(encode_node(NodeMessage("hello", name, 1, screens=("front",))), zmq.NOBLOCK)
-                    dealer.send(encode_node(NodeMessage("ready", name, 1, frame=k)), zmq.NOBLOCK)
+                    try:   # with no finished handshake there is no pipe to queue on: Again
+                        dealer.send(encode_node(NodeMessage("hello", name, 1, screens=("front",))), zmq.NOBLOCK)
+                        dealer.send(encode_node(NodeMessage("ready", name, 1, frame=k)), zmq.NOBLOCK)
+                    except zmq.Again:
+                        pass
             master_loop(master, 60.0, 1.5)
             thread.join(timeout=10)
             master.poll_events()

@@ -16,7 +16,7 @@ from vrfighter.runtime.cluster.config import ClusterConfig  # noqa: E402
 from vrfighter.runtime.cluster.demo import demo_state  # noqa: E402
 from vrfighter.runtime.cluster.master import ClusterMaster  # noqa: E402
 from vrfighter.runtime.cluster.node import ClusterNode, _NullRenderer, node_loop  # noqa: E402
-from vrfighter.runtime.cluster.protocol import TOPIC_STATE, TOPIC_SWAP, pack_time  # noqa: E402
+from vrfighter.runtime.cluster.protocol import TOPIC_STATE, pack_time  # noqa: E402
 from vrfighter.runtime.cluster.state import MAX_MESSAGE_BYTES, encode_state  # noqa: E402
 
 CONFIG = ClusterConfig(state_port=0, control_port=0)
@@ -61,14 +61,18 @@ def test_a_node_drops_and_counts_bad_states():
                            control_endpoint=f"tcp://127.0.0.1:{router_port}").start()
         try:
             time.sleep(0.3)                                   # the subscription reaches the PUB
+            assert router.poll(2000)
+            identity, _hello = router.recv_multipart()
             good = encode_state(demo_state(5, 0.1))
             for parts in ([TOPIC_STATE, pack_time(time.monotonic()), b"\xc1"], [TOPIC_STATE, b"short", good],
-                          [TOPIC_SWAP, b"\x93\x01\x02\x03"], [TOPIC_STATE, pack_time(0.0), b"\x00" * 70000],
+                          [TOPIC_STATE, pack_time(0.0), b"\x00" * 70000], [b"X", pack_time(0.0), good],
                           [TOPIC_STATE, pack_time(time.monotonic()), good]):
                 pub.send_multipart(parts)
+            router.send_multipart([identity, b"\x93\x01\x02\x03"])     # a swap that is not a swap
+            router.send_multipart([identity, b"a", b"b"])
             got = []
-            _wait(lambda: got.extend(node.receive(0.05)) or node.dropped >= 4 and got)
-            assert node.dropped == 4
+            _wait(lambda: got.extend(node.receive(0.05)) or node.dropped >= 5 and got)
+            assert node.dropped == 5
             assert [m[0] for m in got] == ["state"] and got[0][1].frame_id == 5
         finally:
             node.close()

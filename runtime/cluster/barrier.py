@@ -55,6 +55,7 @@ class Member:
     in_barrier: bool = False
     late: int = 0
     ready_frames: int = 0
+    last_ready: int = -1
     shown: tuple[int, int, float] | None = None
 
 
@@ -93,8 +94,10 @@ class SwapBarrier:
         if self.pending is not None:
             out += self._release(now, "superseded")
         expected = {m.name for m in self.members.values() if m.in_barrier} if self.enabled else set()
-        self.pending = _Open(frame, now, expected)
-        if not self.enabled or not expected:
+        # a node may be ready before the master's I/O thread hears that the frame is open
+        early = {name for name in expected if self.members[name].last_ready >= frame}
+        self.pending = _Open(frame, now, expected, early)
+        if expected <= early:
             out += self._release(now, "all")
         return out
 
@@ -123,6 +126,7 @@ class SwapBarrier:
                 out.append(Event("node_ready", m.name, {"frame": msg.frame}))
             m.in_barrier = True
             m.ready_frames += 1
+            m.last_ready = max(m.last_ready, msg.frame)
             p = self.pending
             if p is not None and msg.frame == p.frame:
                 p.ready.add(m.name)

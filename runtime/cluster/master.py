@@ -3,14 +3,16 @@ swap barrier, without ever blocking the frame loop.
 
 Sockets (bound to the rig's cluster interface, ``[cluster] interface``):
 
-- **PUB** on ``state_port``: ``[S, send time, state]`` per frame and ``[W, swap]`` per release;
-- **ROUTER** on ``control_port``: the nodes' hello / ready / heartbeat / bye.
+- **PUB** on ``state_port``: ``[S, send time, state]`` per frame, sent by the frame loop's own
+  thread (no thread hop, no wait for the GIL before the state leaves);
+- **ROUTER** on ``control_port``: the nodes' hello / ready / heartbeat / bye in, and each
+  release ``swap N`` out to every live node (one small message per node).
 
-Threads: the frame loop calls :meth:`ClusterMaster.publish`, which packs the state and hands it
-to the I/O thread over an inproc PAIR socket without waiting (``NOBLOCK``; a full queue drops
-the state and counts it). The I/O thread owns PUB and ROUTER, sleeps in ``zmq.Poller.poll``
-until a message or the barrier's next deadline, feeds :class:`~.barrier.SwapBarrier` and sends
-the swaps it releases the moment the last node is ready. Events (``node_joined``, ``node_lost``,
+Threads: the frame loop calls :meth:`ClusterMaster.publish`, which sends the state on PUB (a PUB
+never waits: a slow subscriber loses old frames) and tells the I/O thread that frame N is open
+over an inproc PAIR socket (``NOBLOCK``). The I/O thread owns ROUTER, sleeps in
+``zmq.Poller.poll`` until a message or the barrier's next deadline, feeds
+:class:`~.barrier.SwapBarrier` and sends the swaps it releases the moment the last node is ready. Events (``node_joined``, ``node_lost``,
 ``node_late``) are queued and handed to ``on_event`` in the frame loop's thread, at
 :meth:`publish` or :meth:`poll_events`, so the session logs them and shows them on its console
 without locks.
@@ -28,7 +30,7 @@ from typing import Callable
 from . import require
 from .barrier import Event, SwapBarrier, SwapLog
 from .config import ClusterConfig
-from .protocol import TOPIC_STATE, TOPIC_SWAP, Swap, decode_node, encode_swap, pack_time
+from .protocol import TOPIC_STATE, Swap, decode_node, encode_swap, pack_time
 from .state import FrameState, StateError, encode_state
 
 
@@ -76,6 +78,8 @@ class ClusterMaster:
                 secure_server(sock, cfg.keys)
         self._pub.sndhwm = 64           # a slow subscriber loses old frames, never stalls the master
         self._router.rcvhwm = 1000
+        self._router.sndhwm = 64
+        self._routes: dict[str, bytes] = {}   # node name -> its ROUTER identity (I/O thread only)
         self.state_endpoint = self._bind(self._pub, cfg.state_port)
         self.control_endpoint = self._bind(self._router, cfg.control_port)
         inproc = f"inproc://vrfighter-master-{id(self)}"
@@ -109,6 +113,7 @@ class ClusterMaster:
             self._thread.join(timeout=2.0)
             self._thread = None
             self._outbox.close()
+            self._pub.close()
         if self._auth is not None:
             self._auth.stop()
             self._auth = None
@@ -125,14 +130,17 @@ class ClusterMaster:
     # ---- the frame loop's side
 
     def publish(self, state: FrameState) -> bool:
-        """Hand frame ``state`` to the I/O thread (never waits); then deliver queued events.
-        Returns False if the state was dropped (the I/O thread is behind)."""
+        """Send frame ``state`` to the nodes and open its barrier (never waits); then deliver
+        queued events. Call it from one thread (the frame loop's). Returns False if the state
+        could not be sent or its barrier not opened (counted in ``dropped_publish``)."""
+        zmq = self.zmq
         payload = encode_state(state)
+        ok = True
         try:
-            self._outbox.send_multipart([b"state", int(state.frame_id).to_bytes(8, "little"), payload],
-                                        flags=self.zmq.NOBLOCK, copy=False)
-            ok = True
-        except self.zmq.Again:
+            self._pub.send_multipart([TOPIC_STATE, pack_time(self.clock()), payload], flags=zmq.NOBLOCK, copy=False)
+            self.published += 1
+            self._outbox.send_multipart([b"open", int(state.frame_id).to_bytes(8, "little")], flags=zmq.NOBLOCK)
+        except zmq.Again:
             self.dropped_publish += 1
             ok = False
         self.poll_events()
@@ -205,7 +213,6 @@ class ClusterMaster:
             self.errors.append(f"{type(err).__name__}: {err}")
             self._events.put(Event("cluster_error", "master", {"error": str(err)}))
         finally:
-            self._pub.close()
             self._router.close()
             self._inbox.close()
 
@@ -219,8 +226,6 @@ class ClusterMaster:
             if parts[0] == b"stop":
                 return True
             frame_id = int.from_bytes(parts[1], "little")
-            self._pub.send_multipart([TOPIC_STATE, pack_time(self.clock()), parts[2]])
-            self.published += 1
             with self._lock:
                 out += self.barrier.open(frame_id, self.clock())
 
@@ -239,17 +244,26 @@ class ClusterMaster:
             except StateError:
                 self.dropped_messages += 1
                 continue
+            self._routes[msg.node] = parts[0]
             with self._lock:
                 out += self.barrier.receive(msg, now)
                 self.swaplog.add(msg.node, msg.shown, msg.latency_s)
 
     def _send(self, out: list) -> None:
+        zmq = self.zmq
         for item in out:
             if isinstance(item, Swap):
-                self._pub.send_multipart([TOPIC_SWAP, encode_swap(item)])
+                payload = encode_swap(item)
+                for route in list(self._routes.values()):
+                    try:
+                        self._router.send_multipart([route, payload], flags=zmq.NOBLOCK)
+                    except zmq.ZMQError:     # that node's queue is full or it is gone
+                        pass
             else:
                 if item.name == "node_late":
                     self.late_total += 1
+                elif item.name == "node_lost" and item.fields.get("reason") != "restarted":
+                    self._routes.pop(item.node, None)
                 self._events.put(item)
 
 

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Callable, Sequence
 
 from . import require
 from .config import ClusterConfig
-from .protocol import TOPIC_STATE, TOPIC_SWAP, NodeMessage, decode_swap, encode_node, unpack_time
+from .protocol import TOPIC_STATE, NodeMessage, decode_swap, encode_node, unpack_time
 from .wire import StateError
 
 if TYPE_CHECKING:
@@ -67,7 +67,9 @@ class ClusterNode:
         self._sub.rcvhwm = 64
         self._dealer.sndhwm = 64
         self._sub.setsockopt(zmq.SUBSCRIBE, TOPIC_STATE)
-        self._sub.setsockopt(zmq.SUBSCRIBE, TOPIC_SWAP)
+        self._poller = zmq.Poller()
+        self._poller.register(self._sub, zmq.POLLIN)
+        self._poller.register(self._dealer, zmq.POLLIN)
         self._sub.connect(self.state_endpoint)
         self._dealer.connect(self.control_endpoint)
         self._send(NodeMessage("hello", self.name, self.inst, screens=self.screens))
@@ -111,7 +113,7 @@ class ClusterNode:
 
         zmq = self.zmq
         out = []
-        if not self._sub.poll(max(0, int(timeout_s * 1e3 + 0.999))):
+        if not self._poller.poll(max(0, int(timeout_s * 1e3 + 0.999))):
             return out
         for _ in range(256):
             try:
@@ -120,12 +122,20 @@ class ClusterNode:
                 break
             now = self.clock()
             try:
-                if parts[0] == TOPIC_STATE and len(parts) == 3:
-                    out.append(("state", decode_state(parts[2]), now - unpack_time(parts[1])))
-                elif parts[0] == TOPIC_SWAP and len(parts) == 2:
-                    out.append(("swap", decode_swap(parts[1])))
-                else:
+                if parts[0] != TOPIC_STATE or len(parts) != 3:
                     raise StateError("", "unknown topic or frame count")
+                out.append(("state", decode_state(parts[2]), now - unpack_time(parts[1])))
+            except StateError:
+                self.dropped += 1
+        for _ in range(256):
+            try:
+                parts = self._dealer.recv_multipart(flags=zmq.NOBLOCK)
+            except zmq.Again:
+                break
+            try:
+                if len(parts) != 1:
+                    raise StateError("", "a swap is one frame")
+                out.append(("swap", decode_swap(parts[0])))
             except StateError:
                 self.dropped += 1
         return out

@@ -11,8 +11,8 @@ Node -> master (DEALER -> ROUTER), one map per message:
 - ``hb``: a heartbeat (also carries ``shown``), sent when nothing else was sent for a heartbeat
   period; ``bye``: the node is leaving.
 
-Master -> nodes (PUB, topic frames): :data:`TOPIC_STATE` ``[topic, send time (float64 LE, the
-master's monotonic clock, s), state]`` and :data:`TOPIC_SWAP` ``[topic, swap]`` where a swap is
+Master -> nodes: the states on PUB, :data:`TOPIC_STATE` ``[topic, send time (float64 LE, the
+master's monotonic clock, s), state]``; the swaps on ROUTER -> DEALER, one frame each:
 ``{"frame": N, "late": [names], "why": "all" | "deadline" | "lost" | "superseded"}``.
 """
 
@@ -24,7 +24,6 @@ from dataclasses import dataclass
 from .wire import StateError, unpack_limited
 
 TOPIC_STATE = b"S"
-TOPIC_SWAP = b"W"
 KINDS = ("hello", "ready", "hb", "bye")
 MAX_NAME = 64
 _TIME = struct.Struct("<d")
