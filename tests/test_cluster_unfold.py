@@ -58,3 +58,16 @@ def test_a_wrong_unfold_would_show_a_tear(cave):
         image[left.y:left.y + left.height, left.x:left.x + left.width][::-1].copy()
     rows = rod_rows(image)
     assert abs(rows[left.x + left.width - 1] - rows[left.x + left.width]) > 10
+
+
+def test_a_turned_neighbour_is_refused():
+    from vrfighter.runtime.cluster.unfold import UnfoldError
+    from vrfighter.runtime.render.views import Screen
+
+    front = Screen("front", (-1.5, 0.0, 0.0), (1.5, 0.0, 0.0), (-1.5, 2.4, 0.0))
+    # the left wall with its corners named upside down: its image would have to be turned
+    turned = Screen("left", (-1.5, 2.4, 0.0), (-1.5, 2.4, 3.0), (-1.5, 0.0, 0.0))
+    with pytest.raises(UnfoldError, match="turned"):
+        unfold_layout([front, turned], 100.0)
+    lonely = Screen("far", (5.0, 0.0, 0.0), (6.0, 0.0, 0.0), (5.0, 1.0, 0.0))
+    assert [p.name for p in unfold_layout([front, lonely], 100.0)] == ["front"]

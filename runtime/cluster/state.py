@@ -76,7 +76,7 @@ class FrameState:
     def __eq__(self, other) -> bool:
         if not isinstance(other, FrameState):
             return NotImplemented
-        return (encode_state(self) == encode_state(other))
+        return to_wire(self) == to_wire(other)
 
     __hash__ = None  # type: ignore[assignment]
 

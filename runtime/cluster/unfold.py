@@ -65,21 +65,22 @@ def unfold_layout(screens: Sequence, ppm: float) -> list[Placement]:
     mc = _corners(main)
     mw, mh = _size_px(main, ppm)
     placed = [Placement(getattr(main, "name", "0"), 0, 0, mw, mh)]
+    def near(p, q) -> bool:
+        return bool(np.linalg.norm(p - q) < CORNER_TOLERANCE_M)
+
     for screen in screens[1:]:
         sc = _corners(screen)
         w, h = _size_px(screen, ppm)
         for edge, (a, b) in _EDGES.items():
-            other = _OPPOSITE[edge]
-            oa, ob = _EDGES[other]
-            if np.linalg.norm(sc[oa] - mc[a]) < CORNER_TOLERANCE_M and np.linalg.norm(sc[ob] - mc[b]) < CORNER_TOLERANCE_M:
-                x, y = {"left": (-w, 0), "right": (mw, 0), "top": (0, -h), "bottom": (0, mh)}[edge]
-                placed.append(Placement(getattr(screen, "name", "?"), x, y, w, h))
-                break
-            if (np.linalg.norm(sc[oa] - mc[b]) < CORNER_TOLERANCE_M or np.linalg.norm(sc[ob] - mc[a]) < CORNER_TOLERANCE_M) \
-                    and any(np.linalg.norm(sc[k] - mc[a]) < CORNER_TOLERANCE_M for k in sc) \
-                    and any(np.linalg.norm(sc[k] - mc[b]) < CORNER_TOLERANCE_M for k in sc):
+            if not (any(near(c, mc[a]) for c in sc.values()) and any(near(c, mc[b]) for c in sc.values())):
+                continue                                   # no common edge here
+            oa, ob = _EDGES[_OPPOSITE[edge]]
+            if not (near(sc[oa], mc[a]) and near(sc[ob], mc[b])):
                 raise UnfoldError(f"screen {getattr(screen, 'name', '?')!r} meets {placed[0].name!r}'s {edge} edge "
                                   "turned; only unturned neighbours are laid out")
+            x, y = {"left": (-w, 0), "right": (mw, 0), "top": (0, -h), "bottom": (0, mh)}[edge]
+            placed.append(Placement(getattr(screen, "name", "?"), x, y, w, h))
+            break
     x0 = min(p.x for p in placed)
     y0 = min(p.y for p in placed)
     return [replace(p, x=p.x - x0, y=p.y - y0) for p in placed]
