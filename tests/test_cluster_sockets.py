@@ -111,3 +111,17 @@ def test_a_node_whose_master_never_releases_shows_its_frame_after_node_wait():
         ctx.destroy(linger=0)
     assert (res.drawn, res.synced, res.unsynced) == (1, 0, 1)
     assert res.shown[0][0] == 500
+
+
+def test_with_the_barrier_off_a_node_shows_each_frame_at_once():
+    config = dataclasses.replace(CONFIG, barrier=False, node_wait_s=1.0)
+    with ClusterMaster(config) as master:
+        node = ClusterNode(config, "front", ["front"], state_endpoint=master.state_endpoint,
+                           control_endpoint=master.control_endpoint).start()
+        try:
+            time.sleep(0.3)
+            master.publish(demo_state(1, 0.0))
+            res = node_loop(node, _NullRenderer(), duration_s=0.3)
+        finally:
+            node.close()
+    assert res.drawn == 1 and res.shown and res.shown[0][2] - res.started_at < 0.25

@@ -206,7 +206,7 @@ def node_loop(node: ClusterNode, renderer, *, duration_s: float | None = None,
             wake = min(wake, end)
         if newest is not None and pending is None and newest[0].frame_id > last_drawn:
             wake = now
-        if pending is not None and released_up_to >= pending.frame_id:
+        if pending is not None and (released_up_to >= pending.frame_id or not cfg.barrier):
             wake = now
         for msg in node.receive(max(0.0, wake - now)):
             if msg[0] == "state":
