@@ -110,12 +110,14 @@ def test_barrier_off_releases_every_frame_at_once():
 
 def test_swap_log_skew_and_same_frame():
     log = SwapLog()
+    log.released(Swap(10))
+    log.released(Swap(11, ("b",), "deadline"))
     log.add("a", (10, 10, 5.0000), 0.0003)
     log.add("b", (10, 10, 5.0004), 0.0005)
     log.add("a", (11, 11, 5.0170))
     log.add("b", (10, 11, 5.0171))                                # b showed an old frame at swap 11
     log.add("a", (12, 12, 5.0330))                                # b did not report 12
-    (f10, skew10, same10), (f11, _, same11) = log.swaps(2)
-    assert (f10, same10, f11, same11) == (10, True, 11, False)
+    (f10, skew10, same10, on_time10), (f11, _, same11, on_time11) = log.swaps(2)
+    assert (f10, same10, on_time10, f11, same11, on_time11) == (10, True, True, 11, False, False)
     assert abs(skew10 - 0.0004) < 1e-9
     assert log.latencies_s == [0.0003, 0.0005]

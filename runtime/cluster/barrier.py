@@ -191,12 +191,19 @@ class SwapBarrier:
 class SwapLog:
     """What the nodes say they presented (``shown``: frame shown, swap frame, swap time), turned
     into the figures: swap skew per released frame (latest minus earliest node swap of the same
-    swap frame, s) and whether all nodes showed the same frame id at that swap."""
+    swap frame, s) and whether all nodes showed the same frame id at that swap. :meth:`released`
+    notes which frames the master released with every node ready (``on time``)."""
 
     def __init__(self, keep: int = 4096):
         self.keep = keep
         self._by_swap: dict[int, dict[str, tuple[int, float]]] = {}
+        self._on_time: dict[int, bool] = {}
         self.latencies_s: list[float] = []
+
+    def released(self, swap: Swap) -> None:
+        self._on_time[swap.frame] = not swap.late
+        if len(self._on_time) > self.keep:
+            del self._on_time[min(self._on_time)]
 
     def add(self, node: str, shown: tuple[int, int, float] | None, latency_s: float | None = None) -> None:
         if latency_s is not None and len(self.latencies_s) < 100_000:
@@ -208,13 +215,14 @@ class SwapLog:
         if len(self._by_swap) > self.keep:
             del self._by_swap[min(self._by_swap)]
 
-    def swaps(self, nodes: int) -> list[tuple[int, float, bool]]:
-        """``(swap frame, skew s, same frame id)`` for every swap that ``nodes`` nodes reported."""
+    def swaps(self, nodes: int) -> list[tuple[int, float, bool, bool]]:
+        """``(swap frame, skew s, same frame id, on time)`` for every swap ``nodes`` nodes reported;
+        ``same frame id``: all showed the swap's own frame; ``on time``: released with all ready."""
         out = []
         for frame in sorted(self._by_swap):
             shown = self._by_swap[frame]
             if len(shown) >= nodes:
                 times = [t for _, t in shown.values()]
-                ids = {f for f, _ in shown.values()}
-                out.append((frame, max(times) - min(times), len(ids) == 1))
+                same = all(f == frame for f, _ in shown.values())
+                out.append((frame, max(times) - min(times), same, self._on_time.get(frame, False)))
         return out

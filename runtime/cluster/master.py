@@ -174,18 +174,22 @@ class ClusterMaster:
             self.published = 0
 
     def stats(self, nodes: int | None = None) -> dict:
-        """Figures so far: fan-out latency and swap skew (median, p99, seconds), frames where all
-        ``nodes`` nodes (default: the live ones) showed the same frame id, late and dropped counts."""
+        """Figures so far: fan-out latency and swap skew (median, p99, seconds); of the swaps all
+        ``nodes`` nodes (default: the live ones) reported, those where all showed the swap's
+        frame id (``same_frame``), and the same for the swaps released with every node ready
+        (``swaps_on_time``, ``same_frame_on_time``); late and dropped counts."""
         with self._lock:
             n = nodes if nodes is not None else max(1, sum(m.in_barrier for m in self.barrier.members.values()))
             swaps = self.swaplog.swaps(n)
             lat = list(self.swaplog.latencies_s)
             released, by_deadline = self.barrier.released, self.barrier.released_by_deadline
-        skews = [s for _, s, _ in swaps]
+        skews = [s for _, s, _, _ in swaps]
+        on_time = [same for _, _, same, ok in swaps if ok]
         return {"published": self.published, "released": released, "released_by_deadline": by_deadline,
                 "late": self.late_total, "dropped_publish": self.dropped_publish,
                 "dropped_messages": self.dropped_messages, "swaps_reported": len(swaps),
-                "same_frame": sum(1 for *_, same in swaps if same),
+                "same_frame": sum(1 for _, _, same, _ in swaps if same),
+                "swaps_on_time": len(on_time), "same_frame_on_time": sum(on_time),
                 "latency_median_s": _median(lat), "latency_p99_s": _quantile(lat, 0.99),
                 "skew_median_s": _median(skews), "skew_p99_s": _quantile(skews, 0.99)}
 
@@ -253,6 +257,8 @@ class ClusterMaster:
         zmq = self.zmq
         for item in out:
             if isinstance(item, Swap):
+                with self._lock:
+                    self.swaplog.released(item)
                 payload = encode_swap(item)
                 for route in list(self._routes.values()):
                     try:

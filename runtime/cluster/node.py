@@ -2,7 +2,9 @@
 
 The loop, once per frame::
 
-    receive   every queued message; keep only the newest state (a late node skips to it)
+    receive   every queued message; keep only the newest state (a late node skips to it: the
+              frame it drew is shown at once when its swap is already out, then it draws the
+              newest state, never the ones in between)
     draw      that state on this node's screens (off-axis per eye), wait for the GPU
     ready N   tell the master frame N is drawn
     wait      for the master's ``swap N`` (or a later one), at most ``node_wait_s``
@@ -221,11 +223,6 @@ def node_loop(node: ClusterNode, renderer, *, duration_s: float | None = None,
             else:
                 released_up_to = max(released_up_to, msg[1].frame)
         now = clock()
-        if pending is not None and released_up_to > pending.frame_id and newest[0].frame_id > pending.frame_id:
-            # behind by a frame or more: showing the drawn frame now would show an old frame at a
-            # newer swap; skip to the newest state instead (drawn below, shown at once)
-            res.skipped += 1
-            pending = None
         if pending is not None:
             released = released_up_to >= pending.frame_id
             if released or now >= pending_until or not cfg.barrier:
