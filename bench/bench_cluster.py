@@ -8,7 +8,8 @@ Figures (goals from the issue):
 - state fan-out latency, master send -> node receive: median (goal <= 1 ms) and p99;
 - swap skew, latest minus earliest node swap of the same frame: median (goal <= 1 ms) and p99;
 - the share of released frames that all four nodes swapped, and among those the share where all
-  showed the same frame id (goal: every swap);
+  showed the same frame id (goal: every swap), overall and for the swaps released with every
+  node ready;
 - frames the barrier released at the deadline (a node was late);
 - ``kill -9`` of a node mid-run: the master's frame period (median, worst), the other nodes' swap
   rate in the second after the kill, how long until the master reported the node lost, and for
@@ -60,9 +61,13 @@ def run(data_dir: Path, quick: bool = False) -> list[Figure]:
                f"latest - earliest node swap of one frame, {s['swaps_reported']} frames all 4 nodes swapped"),
         Figure("cluster swap skew p99", _ms(s["skew_p99_s"]), "ms", where),
         Figure("cluster frames swapped by all nodes", round(100.0 * s["swaps_reported"] / max(1, s["released"]), 1), "%",
-               "released frames that every node swapped (the others: a node was a frame behind and skipped it)"),
+               "released frames that every node swapped (the others: a node was a frame behind)"),
         Figure("cluster same frame id at a swap", round(100.0 * s["same_frame"] / max(1, s["swaps_reported"]), 1), "%",
-               "of the frames all nodes swapped, those where all showed the same frame id"),
+               "of the frames all nodes swapped, those where all showed that swap's frame id (a late node shows "
+               "its older frame at the next swap)"),
+        Figure("cluster same frame id at an on-time swap",
+               round(100.0 * s["same_frame_on_time"] / max(1, s["swaps_on_time"]), 1), "%",
+               f"of the {s['swaps_on_time']} swaps released with every node ready"),
         Figure("cluster frames released at the deadline", round(100.0 * s["released_by_deadline"] / max(1, s["released"]), 1),
                "%", f"a node was not ready within {config.swap_deadline_s * 1e3:g} ms"),
     ]
