@@ -37,7 +37,9 @@ from .state import FrameState, StateError, encode_state
 class ClusterMaster:
     """``config``: the ``[cluster]`` table; ``on_event(Event)``: called in the caller's thread;
     ``context``: a ``zmq.Context`` (default: a new one, terminated at :meth:`close`);
-    ``clock``: monotonic seconds. Use as a context manager or call :meth:`start` / :meth:`close`."""
+    ``clock``: monotonic seconds. Use as a context manager or call :meth:`start` / :meth:`close`;
+    start, publish and close from one thread (the frame loop's: it owns the PUB socket).
+    ``swap_deadline_s`` should stay under the frame period (8 ms suits 60 Hz; 4 ms for 120 Hz)."""
 
     def __init__(self, config: ClusterConfig, *, on_event: Callable[[Event], object] | None = None,
                  context=None, clock: Callable[[], float] = time.monotonic):
