@@ -76,7 +76,6 @@ def run_loopback(nodes: int = 4, *, rate_hz: float = 60.0, duration_s: float = 4
     screen_names = ["front", "left", "right", "floor"]
     names = [f"node{i}" for i in range(nodes)]
     events: list = []
-    in_barrier = threading.Event()
     lock = threading.Lock()
 
     def on_event(ev):
@@ -102,7 +101,6 @@ def run_loopback(nodes: int = 4, *, rate_hz: float = 60.0, duration_s: float = 4
                     stop_warm.set()
 
             warm = master_loop(master, rate_hz, warmup_s, stop=stop_warm, on_frame=warm_check)
-            in_barrier.set()
             master.reset_stats()
             victim = names[0]
             state = {"killed": False, "restarted": False}
