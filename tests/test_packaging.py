@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -42,10 +43,19 @@ def _tree_files() -> set[str]:
     return files
 
 
+#: What a clean clone does not have: build products and local state a checkout collects.
+NOT_IN_A_CLONE = shutil.ignore_patterns(".git", ".venv", "build", "dist", "*.egg-info", "__pycache__", ".pytest_cache",
+                                        ".hypothesis", "vrfighter-logs", "*.npz")
+
+
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
+    """The wheel built from a copy of the tree as a clean clone has it (setuptools builds in the
+    source folder, and a stale ``build/`` would otherwise leak removed modules into the wheel)."""
+    source = tmp_path_factory.mktemp("src") / "vrfighter"
+    shutil.copytree(REPO, source, ignore=NOT_IN_A_CLONE)
     out = tmp_path_factory.mktemp("dist")
-    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", str(REPO), "-w", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", str(source), "-w", str(out)],
                           capture_output=True, text=True, timeout=300)
     if proc.returncode != 0 and "Could not find a version" in proc.stderr:
         pytest.skip(f"no build backend reachable: {proc.stderr.strip().splitlines()[-1]}")
