@@ -286,7 +286,7 @@ class Session:
     def _start_controller(self, host: str, port: int) -> None:
         """Ask the DTrack controller to start the measurement (as ART's SDK does); a controller that
         does not answer is a note, not the end: it may already be measuring."""
-        from vrfighter.drivers.dtrack_command import DTrackCommand
+        from vrfighter.drivers.dtrack.command import DTrackCommand
         client = DTrackCommand(host, port, timeout=2.0)
         try:
             client.tracking_start()

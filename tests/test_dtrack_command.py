@@ -1,4 +1,4 @@
-"""drivers.dtrack_command: command encoding, reply parsing and splitting (pure), and the TCP
+"""drivers.dtrack.command: command encoding, reply parsing and splitting (pure), and the TCP
 client against a small fake controller on a real loopback socket."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from vrfighter.drivers.dtrack_command import (CommandError, CommandProtocolError, CommandTimeout, DTrackCommand,
+from vrfighter.drivers.dtrack.command import (CommandError, CommandProtocolError, CommandTimeout, DTrackCommand,
                                     Message, Reply, ReplySplitter, encode_command, parse_reply)
 
 

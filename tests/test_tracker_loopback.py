@@ -1,7 +1,7 @@
 """The simulated tracker over real sockets on loopback: stream, command channel, multicast, replay.
 
 The other side is the rig's own drivers: ``vrfighter.drivers.receiver.Receiver`` (every datagram with its
-arrival time through ``on_datagram``), ``vrfighter.drivers.dtrack_command.DTrackCommand`` and
+arrival time through ``on_datagram``), ``vrfighter.drivers.dtrack.command.DTrackCommand`` and
 ``vrfighter.drivers.recording``. The simulator is deterministic per frame, so what it sent for frame ``fr``
 is recomputed here and compared with what arrived.
 """
@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 from vrfighter.drivers.dtrack import parse
-from vrfighter.drivers.dtrack_command import DTrackCommand
+from vrfighter.drivers.dtrack.command import DTrackCommand
 from vrfighter.drivers.receiver import Receiver
 from vrfighter.drivers.recording import RecordingWriter
 from vrfighter.runtime import cmd_sim
