@@ -185,3 +185,19 @@ def test_round_trip_encode_parse_reproduces_the_frame(frame, eol, sep):
     careful = parse(data + b"\xff\r\n")
     assert careful._replace(errors=()) == frame
     assert [e.reason for e in careful.errors] == ["non-ASCII byte 0xff"]
+
+
+def test_every_finite_float_it_writes_reads_back():
+    """The largest floats in every number format: none reads back as inf or as an error."""
+    from vrfighter.drivers.dtrack import Tool, Flystick, InertialBody, Marker
+    big = 1.7976931348623157e308
+    for x in (big, -big, 1e308, 9.9995e307, 5e-324, -0.0):
+        rot = (x,) * 9
+        frame = Frame(fr=1, ts=abs(x), markers=(Marker(1, x, (x, x, x)),),
+                      inertial_bodies=(InertialBody(0, 1, x, (x, x, x), rot),),
+                      tools_calibrated=1, tools=(Tool(0, x, x, (x, x, x), rot, (), (x,) * 6),),
+                      flysticks_calibrated=1, flysticks=(Flystick(0, x, (x, x, x), rot, (), (x,)),))
+        back = parse(encode(frame))
+        assert back.errors == (), (x, back.errors)
+        assert back.tools[0].covariance_mm2[0] == float("%.3e" % x) if abs(x) < 1e308 else x
+        assert back.markers[0].pos_mm[0] == float("%.3f" % x)

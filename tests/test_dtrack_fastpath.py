@@ -1,4 +1,4 @@
-"""drivers.dtrack.parse: the fast paths (whole datagram, per line) give exactly the careful
+"""drivers.dtrack.fastpath: the fast path gives exactly the careful
 parser's Frame (compared by repr, so -0.0 vs 0.0 and int vs float count) on well-formed and
 mutated datagrams."""
 
@@ -11,36 +11,26 @@ from hypothesis import strategies as st
 
 import vrfighter.drivers.dtrack  # noqa: F401 - loads the module
 from vrfighter.drivers.dtrack import encode, parse
+from vrfighter.drivers.dtrack.fastpath import FastPath
 from test_dtrack_encode import frames
 from test_dtrack_parse import GOOD, INSERTS
 
 P = sys.modules["vrfighter.drivers.dtrack.parse"]
+F = sys.modules["vrfighter.drivers.dtrack.fastpath"]
 
 
 def _same(data: bytes):
-    """Compare the ways; the whole-datagram path is asked often enough that a program it reads
-    is read both by its looping reader and by its generated one."""
-    fast = parse(data)
-    lines = P._parse(data, whole=False)
-    careful = P._parse(data, whole=False, lines=False)
-    assert repr(lines) == repr(careful), data
-    assert repr(fast) == repr(careful), data
-    for _ in range(P._GENERATE_AFTER + 1):
-        whole = P._whole(data)
+    """Compare the ways: parse (fast path first) and a fresh fast path (empty caches, twice:
+    building and reusing its plan) must give the careful parser's frame, or decline."""
+    careful = P.parse_careful(data)
+    assert repr(parse(data)) == repr(careful), data
+    fresh = FastPath()
+    whole = None
+    for _ in range(2):
+        whole = fresh.read(data)
         if whole is not None:
             assert repr(whole) == repr(careful), data
             assert careful.errors == ()
-    # and both readers of the datagram's program, whatever the caches hold
-    layout = P._lookup(data.translate(None, P._WHOLE_DELETE))
-    if isinstance(layout, P._Layout):
-        pieces = data.translate(P._TO_CUT).split(b"]")
-        spec = P._program_spec(layout, layout.idents(pieces))
-        if spec is not None:
-            for reader in (P._looping_reader(*spec), P._generated_reader(*spec)):
-                got = reader(pieces)
-                if got is not None:
-                    assert repr(got) == repr(careful), data
-                    assert careful.errors == ()
     return whole
 
 
@@ -115,8 +105,8 @@ def _marker_lines(n: int) -> bytes:
     return f"3d {n} {records}".rstrip().encode() + b"\r\n"
 
 
-def test_many_records_use_the_looping_reader():
-    n = P._MAX_GENERATED_RECORDS + 6
+def test_many_records():
+    n = 70
     data = b"fr 7\r\n6dcal 2\r\n" + _marker_lines(n)
     whole = _same(data)
     assert whole is not None and len(whole.markers) == n
@@ -127,14 +117,14 @@ def test_many_records_use_the_looping_reader():
         _same(bad)
 
 
-def test_a_remembered_reader_declines_other_datagrams_of_its_skeleton():
-    """The reader that last served a skeleton is tried first; datagrams with the same skeleton
-    but other identifiers, counts or values must still read exactly as the careful parser."""
+def test_a_cached_plan_declines_other_datagrams_of_its_skeleton():
+    """Datagrams with the same skeleton but other identifiers, counts or values must still read
+    exactly as the careful parser, whatever plan the caches hold."""
     base = b"fr 12\r\nts 1.5\r\n6dcal 1\r\n" + _marker_lines(2)
     assert _same(base) is not None
     same_skeleton = [
         base.replace(b"fr 12", b"fr 13"),
-        base.replace(b"6dcal 1", b"glcal 1"),  # another program for the same layout
+        base.replace(b"6dcal 1", b"glcal 1"),  # another plan for the same shape
         base.replace(b"ts 1.5\r\n6dcal 1", b"6dcal 1\r\nts 1.5"),
         base.replace(b"3d 2", b"6d 2"),
         base.replace(b"3d 2", b"3d 3"),
@@ -149,36 +139,65 @@ def test_a_remembered_reader_declines_other_datagrams_of_its_skeleton():
         base.replace(b"fr 12", b"fr fr"),
         base.replace(b"ts 1.5", b"fr 1.5"),
     ]
+    shared = FastPath()
     for data in same_skeleton * 2 + [base]:
-        assert data.translate(None, P._WHOLE_DELETE) == base.translate(None, P._WHOLE_DELETE)
+        assert data.translate(None, F._DELETE) == base.translate(None, F._DELETE)
         _same(data)
-        _same(base)  # the base's reader is remembered again
+        got = shared.read(data)
+        assert got is None or repr(got) == repr(P.parse_careful(data))
 
 
-def test_readers_are_generated_for_common_programs_only():
-    data = b"fr 3\r\n6dcal 1\r\n" + _marker_lines(3)
-    sk = data.translate(None, P._WHOLE_DELETE)
-    first = P._whole(data)
-    looping = P._readers[sk]
-    for _ in range(P._GENERATE_AFTER):
-        assert repr(P._whole(data)) == repr(first)
-    generated = P._readers[sk]
-    assert generated is not looping and generated.__code__.co_filename == "<string>"
-    assert repr(generated(data.translate(P._TO_CUT).split(b"]"))) == repr(first)
-    assert P._readers[sk] is generated
-
-
-def test_readers_follow_the_cache_limits():
-    P._layouts.clear()
-    P._readers.clear()
+def test_caches_are_bounded():
+    fast = FastPath()
     heads = [b"fr 1\r\n", b"fr 1\r\nts 2.5\r\n", b"ts 2.5\r\n6dcal 3\r\n",
              b"fr 1\r\nts 2.5\r\n6dcal 3\r\n", b"fr 1\r\nts 2.5\r\n6dcal 3\r\nglcal 0\r\n"]
     datagrams = [head + _marker_lines(n) for n in range(70) for head in heads]
-    assert len({d.translate(None, P._WHOLE_DELETE) for d in datagrams}) > P._MAX_LAYOUTS
+    assert len({d.translate(None, F._DELETE) for d in datagrams}) > F._MAX_SHAPES
     for data in datagrams:
-        assert _same(data) is not None
-        assert len(P._readers) <= len(P._layouts) <= P._MAX_LAYOUTS
-        assert set(P._readers) <= set(P._layouts)
+        assert repr(fast.read(data)) == repr(P.parse_careful(data))
+        assert len(fast._shapes) <= F._MAX_SHAPES
     assert _same(TYPICAL) is not None
     ts2 = b"fr 5\nts2 1700000000 250000 900\n6dcal 0\n6d 0\n"
     assert _same(ts2).ts2 == (1700000000, 250000, 900)
+
+
+def test_no_generated_code():
+    import ast
+    for module in (P, F):
+        tree = ast.parse(open(module.__file__).read())
+        called = {node.func.id for node in ast.walk(tree)
+                  if isinstance(node, ast.Call) and isinstance(node.func, ast.Name)}
+        assert not called & {"exec", "eval", "compile"}
+
+
+def test_ts2_integers_longer_than_18_digits_are_rejected_by_both_ways():
+    for data in [b"fr 5\r\nts2 1700000000 9999999999999999999 1200",
+                 b"fr 5\r\nts2 1700000000 250000 1" + b"0" * 18 + b"\r\n",
+                 b"fr 5\r\nts2 " + b"1" * 19 + b" 250000 900\r\n"]:
+        careful = P.parse_careful(data)
+        assert careful.ts2 is None and careful.fr == 5
+        assert careful.errors[0].line == 2 and "out of range" in careful.errors[0].reason
+        assert FastPath().read(data) is None
+        assert repr(parse(data)) == repr(careful)
+
+
+def test_crafted_32_kib_datagrams_take_a_few_ms():
+    import time
+    cases = [b"3d 0 " + b"[]" * 16000, b"fr 1\r\n3d 0 " + b"[] " * 10900,
+             b"fr 1\r\n6d 0 " + b"[" * 16000 + b"]" * 16000,
+             b"fr 1\r\n3d 1 [1 1.0][1 2 3]" + b"[1 1.0][1 2 3]" * 2300,
+             b"fr 1\r\n" + b"6d x\r\n" * 5400, b"x\n" * 16000, b"fr 1\n" * 6500,
+             b"fr 1\r\n" + b"\r\n" * 16000, b"fr 1\r\n" + b" \r\n" * 10900,
+             b"fr 1\r\n3d 2000 " + b"[1 1.0][1 2 3]" * 2000]
+    for data in cases:
+        assert len(data) <= 32768
+        parse(data)  # warm
+        best = min(_timed(data) for _ in range(5))
+        assert best < 0.025, (data[:30], best)  # a few ms on an idle machine (the bench reports the worst)
+
+
+def _timed(data):
+    import time
+    start = time.perf_counter()
+    parse(data)
+    return time.perf_counter() - start

@@ -3,8 +3,11 @@
 - :mod:`.frame`: the data model. :class:`Frame` (one datagram) and its records (:class:`Body`,
   :class:`Marker`, :class:`Flystick`, ...), in protocol units (mm, degrees, column-major
   rotation ``b0..b8``) with converted accessors (``pos_m``, ``rot_matrix``). See its docstring.
+- :mod:`.layouts`: the table of the fixed-shape lines' record layouts (written once).
 - :mod:`.parse`: ``parse(datagram: bytes) -> Frame``; never raises, lists bad lines in
-  ``Frame.errors`` (line, column, reason).
+  ``Frame.errors`` (line, column, reason). The careful line parser, made from the table.
+- :mod:`.fastpath`: the bulk reader of canonical datagrams, made from the same table.
+- :mod:`.command`: the TCP command client (port 50105), a thin socket shell.
 - :mod:`.encode`: ``encode(frame, eol="\\r\\n", record_sep="") -> bytes``, the byte-exact lines a
   controller writes; ``parse(encode(f)) == f`` for frames at print precision.
 

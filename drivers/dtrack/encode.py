@@ -17,7 +17,9 @@ rotation b0..b8                    ``%.6f``
 counts, ids, button words          ``%d``
 =================================  ========
 
-So ``parse(encode(frame)) == frame`` whenever the frame's numbers are already at print precision
+Every finite float reads back finite: where the print format would round the largest floats up
+past the range (``%.3e`` of ``1.7976931348623157e308``), the shortest exact form is written
+instead. So ``parse(encode(frame)) == frame`` whenever the frame's numbers are already at print precision
 (what ``parse`` produces), and ``encode(parse(data)) == data`` for a datagram DTrack wrote with
 these separators. Lines are written in :data:`~vrfighter.drivers.dtrack.frame.LINE_ORDER`, then
 ``frame.unknown`` verbatim; ``frame.errors`` is not encoded.
@@ -38,7 +40,11 @@ def _check(values, where: str) -> None:
 
 def _nums(fmt: str, values, where: str) -> str:
     _check(values, where)
-    return " ".join([fmt % v for v in values])
+    texts = [fmt % v for v in values]
+    if "e" in fmt:  # %.3e rounds the largest floats up past the range (1.798e+308 reads as inf)
+        texts = [t if abs(v) < 1e308 or math.isfinite(float(t)) else repr(float(v))
+                 for t, v in zip(texts, values)]
+    return " ".join(texts)
 
 
 def _pos(pos: Vec3, where: str) -> str:

@@ -1,0 +1,277 @@
+"""The fast path: a canonical datagram of fixed-shape lines read in bulk, derived from
+:data:`~vrfighter.drivers.dtrack.layouts.LAYOUTS` (no generated code).
+
+:func:`read` returns the :class:`~vrfighter.drivers.dtrack.frame.Frame` of a datagram or None;
+None means "read it the careful way", never "bad". Whatever it returns equals the careful
+parser's frame (a property test compares them). A datagram qualifies when every line is one
+of the table's types, no identifier repeats, and it is canonical: single blanks, no blank
+lines, blocks written ``][`` or ``] [`` holding exactly the values the type needs, each count
+written plainly, at most one blank before a line end (DTrack1), every integer a plain decimal
+of at most 18 digits, every float finite.
+
+How: the skeleton (the datagram with its token characters deleted: blanks, brackets, CR, LF
+and any odd byte remain) fixes where every value sits, so it is the cache key of a
+:class:`_Shape` (which gaps hold values, per line the header size and block sizes). Cutting the
+datagram at every blank, bracket, CR and LF gives one piece per gap. Per shape and identifiers
+a :class:`_Plan` holds getters (``operator.itemgetter``) for the pieces that must equal given
+bytes (identifiers, counts, empty gaps), the header integers, the floats and the record
+integers, and one getter per record over the converted values. Reading is a few C-level calls
+and one small loop per record.
+"""
+
+from __future__ import annotations
+
+from operator import itemgetter
+
+from .frame import Frame
+from .layouts import LAYOUTS
+
+MAX_DIGITS = 18  # DTrack's integers are 32-bit; longer digit strings are rejected, not converted
+MAX_SKELETON = 4096  # larger datagrams (hundreds of records) are read the careful way
+_MAX_SHAPES = 256
+_MAX_PLANS = 16
+
+_TO_CUT = bytes.maketrans(b" []\r\n", b"]]]]]")
+#: The token characters: digits, letters, '.', '+', '-'. Everything else stays in the skeleton
+#: (NUL, '_', tabs, control and non-ASCII bytes, other punctuation), so no shape is found.
+_DELETE = bytes(b for b in range(256)
+                if chr(b).isascii() and (chr(b).isalnum() or chr(b) in ".+-"))
+_SMALL_INTS = {str(i).encode(): i for i in range(4096)}
+_FIELDS = Frame._fields
+_TEMPLATE = [None] * len(_FIELDS)
+_TEMPLATE[_FIELDS.index("unknown")] = ()
+_TEMPLATE[_FIELDS.index("errors")] = ()
+_LAYOUTS = {k.encode(): v for k, v in LAYOUTS.items()}
+_new = tuple.__new__
+
+
+def _getter(positions):
+    """A callable: sequence -> tuple of the items at ``positions`` (ints or slices)."""
+    if len(positions) >= 2:
+        return itemgetter(*positions)
+    if positions:
+        get = itemgetter(positions[0])
+        return lambda items: (get(items),)
+    return lambda items: ()
+
+
+class _Shape:
+    """What a canonical skeleton fixes: ``lines`` = per line (piece of its identifier, pieces
+    of its header values, block sizes); ``empty`` = the pieces that must be empty."""
+
+    __slots__ = ("lines", "empty", "idents", "plans")
+
+    def __init__(self, lines, empty):
+        self.lines, self.empty = lines, empty
+        self.idents = _getter([line[0] for line in lines])
+        self.plans: dict = {}
+
+
+def _shape(sk: bytes):
+    """The :class:`_Shape` of a skeleton, or None when it is not canonical."""
+    # value gaps: after a line start, after '[', after a blank not followed by '['
+    values = []
+    prev = 10
+    for g, c in enumerate(sk):
+        if prev == 91 or (prev == 32 and c != 91) or (prev in (10, 13) and c not in (10, 13)):
+            values.append(g)
+        prev = c
+    if prev == 91 or prev == 32:
+        values.append(len(sk))
+    lines = []
+    v = 0  # index into values
+    offset = 0
+    for ls in sk.splitlines(keepends=True):
+        body = ls.rstrip(b"\r\n")
+        if not body:
+            return None  # a blank line, or a line of one token
+        i = body.find(b"[")
+        head = body if i < 0 else body[:i]
+        if head.count(b" ") != len(head):
+            return None
+        if i < 0:
+            nhead, sizes = len(head), ()
+        else:
+            if i == 0 or body[-1] != 93:
+                return None
+            sizes = []
+            for piece in body[i + 1:-1].replace(b"] [", b"][").split(b"]["):
+                if piece.count(b" ") != len(piece):
+                    return None
+                sizes.append(len(piece) + 1)
+            nhead, sizes = len(head) - 1, tuple(sizes)
+        count = 1 + nhead + sum(sizes)
+        mine = values[v:v + count]
+        if len(mine) != count or mine[0] != offset:
+            return None
+        lines.append((mine[0], tuple(mine[1:1 + nhead]), sizes, tuple(mine[1 + nhead:])))
+        v += count
+        offset += len(ls)
+    if not lines or v != len(values):
+        return None
+    taken = set(values)
+    return _Shape(tuple(lines), [g for g in range(len(sk) + 1) if g not in taken])
+
+
+class _Plan:
+    """How to read the pieces of one shape with given identifiers (see the module docstring)."""
+
+    __slots__ = ("fixed", "want", "head_ints", "floats", "record_ints", "steps", "n_head",
+                 "n_floats")
+
+    def __init__(self, shape: _Shape, idents: tuple):
+        fixed, want, head_ints, floats, record_ints = [], [], [], [], []
+        head_slots, float_slots, steps = [], [], []
+        for (ident_at, head_at, sizes, value_at), ident in zip(shape.lines, idents):
+            layout = _LAYOUTS.get(ident)
+            if layout is None or len(head_at) != len(layout.head):
+                raise LookupError
+            n = 0
+            if layout.blocks:
+                n, rem = divmod(len(sizes), len(layout.blocks))
+                if rem or sizes != layout.blocks * n:
+                    raise LookupError
+            elif sizes:
+                raise LookupError
+            fixed.append(ident_at)
+            want.append(ident)
+            field_values = []
+            for (kind, field, _what), at in zip(layout.head, head_at):
+                if kind == "n":
+                    fixed.append(at)
+                    want.append(str(n).encode())
+                elif kind == "i":
+                    field_values.append(("i", len(head_ints)))
+                    head_ints.append(at)
+                else:
+                    field_values.append(("f", len(floats)))
+                    floats.append(at)
+            if layout.head_type is not None:
+                head_slots.append((_FIELDS.index(layout.head[0][1]), layout.head_type,
+                                   [s for s in field_values]))
+            else:
+                named = [h for h in layout.head if h[0] != "n"]
+                for (kind, field, _what), slot in zip(named, field_values):
+                    (head_slots if kind == "i" else float_slots).append(
+                        (_FIELDS.index(field), None, [slot]))
+            if layout.record is None:
+                continue
+            stride = layout.stride
+            int_cols = {c for c, _what in layout.ints}
+            records = []
+            for r in range(n):
+                where = {}
+                for c in range(stride):
+                    at = value_at[r * stride + c]
+                    if c in int_cols:
+                        where[c] = ("r", len(record_ints))
+                        record_ints.append(at)
+                    else:
+                        where[c] = ("f", len(floats))
+                        floats.append(at)
+                records.append((layout.fields, where))
+            steps.append((_FIELDS.index(layout.field), layout.record, records))
+        if len(set(idents)) != len(idents):
+            raise LookupError
+        self.fixed = _getter(fixed + shape.empty)
+        self.want = tuple(want) + (b"",) * len(shape.empty)
+        self.head_ints, self.floats = _getter(head_ints), _getter(floats)
+        self.record_ints = _getter(record_ints)
+        # converted values: header ints, then floats, then record ints, in one tuple
+        nh, nf = len(head_ints), len(floats)
+        base = {"i": 0, "f": nh, "r": nh + nf}
+
+        def at(slot):
+            return base[slot[0]] + slot[1]
+
+        self.steps = []
+        for index, kind, slots in head_slots + float_slots:
+            if kind is None:
+                self.steps.append((index, None, itemgetter(at(slots[0]))))
+            else:
+                self.steps.append((index, kind, _getter([at(s) for s in slots])))
+        for index, record, records in steps:
+            getters = []
+            for fields, where in records:
+                parts = []
+                for f in fields:
+                    if isinstance(f, tuple):  # float columns of one record are consecutive
+                        parts.append(slice(at(where[f[0]]), at(where[f[1] - 1]) + 1))
+                    else:
+                        parts.append(at(where[f]))
+                getters.append(_getter(parts))
+            self.steps.append((index, record, tuple(getters)))
+        self.n_head, self.n_floats = nh, nf
+
+
+def _plain_ints(toks: tuple):
+    """The integers of ``toks`` when all are plain decimals of at most 18 digits, else None."""
+    if not toks:
+        return ()
+    if not b"".join(toks).isdigit() or not all(toks) or max(map(len, toks)) > MAX_DIGITS:
+        return None
+    return tuple(map(int, toks))
+
+
+class FastPath:
+    """The fast path with its caches (bounded: at most 256 shapes, 16 plans each)."""
+
+    def __init__(self):
+        self._shapes: dict = {}
+
+    def read(self, d: bytes):
+        """The frame of a canonical datagram, or None (read it the careful way)."""
+        if b" \r" in d or b" \n" in d:  # DTrack1's "] \r\n": one blank before the line end
+            d = d.replace(b" \r", b"\r").replace(b" \n", b"\n")
+        if d[-1:] == b" ":
+            d = d[:-1]
+        sk = d.translate(None, _DELETE)
+        shape = self._shapes.get(sk, 0)
+        if shape == 0:
+            if len(sk) > MAX_SKELETON:
+                return None
+            if len(self._shapes) >= _MAX_SHAPES:
+                self._shapes.clear()
+            shape = self._shapes[sk] = _shape(sk)
+        if shape is None:
+            return None
+        pieces = d.translate(_TO_CUT).split(b"]")
+        idents = shape.idents(pieces)
+        plan = shape.plans.get(idents, 0)
+        if plan == 0:
+            if len(shape.plans) >= _MAX_PLANS:
+                shape.plans.clear()
+            try:
+                plan = _Plan(shape, idents)
+            except LookupError:
+                plan = None
+            shape.plans[idents] = plan
+        if plan is None or plan.fixed(pieces) != plan.want:
+            return None
+        values = _plain_ints(plan.head_ints(pieces))
+        if values is None:
+            return None
+        try:
+            floats = tuple(map(float, plan.floats(pieces)))
+        except ValueError:
+            return None
+        total = sum(floats)
+        if total - total != 0.0:  # a NaN or infinity (or an overflowing sum): careful way
+            return None
+        toks = plan.record_ints(pieces)
+        try:
+            ints = tuple(map(_SMALL_INTS.__getitem__, toks))
+        except KeyError:
+            ints = _plain_ints(toks)
+            if ints is None:
+                return None
+        values = values + floats + ints
+        out = _TEMPLATE.copy()
+        for index, kind, get in plan.steps:
+            if kind is None:
+                out[index] = get(values)
+            elif get.__class__ is tuple:
+                out[index] = tuple([_new(kind, g(values)) for g in get])
+            else:
+                out[index] = _new(kind, get(values))
+        return _new(Frame, out)
