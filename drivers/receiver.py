@@ -10,7 +10,9 @@ Two parts, following the sans-IO style:
   chosen interface) read by its own thread. When several datagrams are queued it drains them all
   and parses only the **newest** (the others are counted as ``superseded``), stamps each arrival
   with ``time.monotonic()`` right after ``recvfrom``, rejects datagrams over ``max_size`` (32 KiB)
-  and, when ``allowed_sources`` is given, drops (and counts) datagrams from any other address.
+  and, when ``allowed_sources`` is given, drops (and counts) datagrams from any other address
+  before anything else is done with them (read with ``recvfrom_into`` into one reused buffer,
+  in batches; see :mod:`vrfighter.drivers.sources` for how addresses compare).
   Optionally it sends a stateful-firewall dummy datagram to the controller (port 50107) from the
   data socket, at start and every ``firewall_interval`` seconds. ``stop()`` wakes the thread at
   once (a socketpair) and joins it.
@@ -34,11 +36,16 @@ from dataclasses import dataclass, replace
 from typing import Callable, NamedTuple
 
 from .dtrack import Frame, parse
+from .sources import SourceFilter, resolve_allowed_hosts
 
 DEFAULT_PORT = 5000
 MAX_DATAGRAM = 32768            # bytes; DTrack SDK's default buffer
 FIREWALL_PORT = 50107           # the controller's source port for tracking data
 FIREWALL_PAYLOAD = b"fw4vrfighter"
+FR_MODULUS = 1 << 32            # DTrack's frame counter is 32-bit: it wraps here
+MAX_SYNC_HZ = 2000.0            # above any DTrack sync frequency: bounds a plausible fr jump
+DRAIN_BATCH = 256               # datagrams read per drain before the loop looks around again
+DEFAULT_RCVBUF = 1 << 21        # bytes asked for (the kernel may cap it): rides out a flood
 
 
 class Received(NamedTuple):
@@ -69,7 +76,9 @@ class ReceiverStats:
     (a controller restart resets it); ``parse_errors`` = datagrams whose frame had errors (of
     them ``error_frames`` not DTrack at all), ``error_lines`` = bad lines in total; ``oversize`` and
     ``rejected_sources`` = datagrams dropped unparsed; ``rate_hz`` = accepted datagrams per second
-    over the last ``rate_window`` s; ``tracking`` = a datagram arrived within ``lost_after``."""
+    over the last ``rate_window`` s; ``tracking`` = a datagram arrived within ``lost_after``;
+    ``resyncs`` = ``fr`` jumps too large for the time elapsed (a forged counter, a controller
+    restart): counted, not taken as missing frames. ``fr`` wraps at 2**32 without a gap."""
 
     datagrams: int = 0
     frames: int = 0
@@ -85,6 +94,7 @@ class ReceiverStats:
     rate_hz: float = 0.0
     tracking: bool = False
     lost_events: int = 0
+    resyncs: int = 0
     last_fr: int | None = None
     last_arrival: float | None = None
 
@@ -133,9 +143,13 @@ class StreamMonitor:
                 changes["error_frames"] = s.error_frames + 1
         if fr is not None:
             if s.last_fr is not None:
-                step = fr - s.last_fr
-                if step <= 0:
+                step = (fr - s.last_fr) % FR_MODULUS  # a wrap is a small step forward
+                elapsed = 0.0 if s.last_arrival is None else max(0.0, arrival - s.last_arrival)
+                plausible = self.fr_step * (2 + int(elapsed * MAX_SYNC_HZ))
+                if step == 0 or step >= FR_MODULUS // 2:
                     changes["out_of_order"] = s.out_of_order + 1
+                elif step > plausible:
+                    changes["resyncs"] = s.resyncs + 1
                 elif step > self.fr_step:
                     changes["gaps"] = s.gaps + 1
                     changes["missing_frames"] = s.missing_frames + step // self.fr_step - 1
@@ -156,13 +170,16 @@ class StreamMonitor:
         self._s = replace(s, **changes)
         return event
 
-    def observe_dropped(self, oversize: bool) -> None:
-        """Count a datagram dropped unparsed (too large, or from a source not allowed)."""
+    def observe_dropped(self, oversize: int | bool = 0, rejected: int = 0) -> None:
+        """Count datagrams dropped unparsed: ``oversize`` too large (a bool counts one, as
+        before), ``rejected`` from a source not allowed."""
         s = self._s
-        if oversize:
-            self._s = replace(s, oversize=s.oversize + 1)
-        else:
-            self._s = replace(s, rejected_sources=s.rejected_sources + 1)
+        if oversize is True:
+            oversize = 1
+        elif oversize is False and not rejected:
+            rejected = 1
+        self._s = replace(s, oversize=s.oversize + int(oversize),
+                          rejected_sources=s.rejected_sources + rejected)
 
     def check(self, now: float) -> ReceiverEvent | None:
         """A "lost" event if tracking and nothing arrived for ``lost_after`` s, else None."""
@@ -183,12 +200,21 @@ def open_socket(port: int = DEFAULT_PORT, multicast_group: str | None = None,
                 interface: str | None = None, rcvbuf: int | None = None) -> socket.socket:
     """A bound, non-blocking UDP socket. Unicast: bound to ``interface`` (default all).
     Multicast (``multicast_group`` in 224.0.0.0/4): bound to all addresses on ``port`` with
-    SO_REUSEADDR, the group joined on ``interface`` (default: the kernel's choice)."""
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    SO_REUSEADDR, the group joined on ``interface`` (default: the kernel's choice). An IPv6
+    ``interface`` (``"::"``: all, v4 and v6; ``"::1"``) gives an IPv6 socket; on ``"::"`` IPv4
+    senders then appear as ``::ffff:a.b.c.d``."""
+    v6 = multicast_group is None and interface is not None and ":" in interface
+    sock = socket.socket(socket.AF_INET6 if v6 else socket.AF_INET, socket.SOCK_DGRAM)
     try:
+        if v6 and hasattr(socket, "IPV6_V6ONLY"):
+            sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_V6ONLY,
+                            0 if ipaddress.ip_address(interface.split("%")[0]).is_unspecified else 1)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         if rcvbuf:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+            except OSError:
+                pass  # the default buffer still works
         if multicast_group is not None:
             group = ipaddress.ip_address(multicast_group)
             if not group.is_multicast or group.version != 4:
@@ -211,7 +237,10 @@ class Receiver:
     """DTrack UDP receiver running in its own thread. See the module docstring.
 
     Parameters: ``port`` (0 picks a free one, see :attr:`port`); ``multicast_group`` and
-    ``interface`` (see :func:`open_socket`); ``allowed_sources``: IP strings, or None for any;
+    ``interface`` (see :func:`open_socket`); ``allowed_sources``: a
+    :class:`~vrfighter.drivers.sources.SourceFilter`, or host names / addresses (resolved now,
+    ``"any"`` for any; :class:`~vrfighter.drivers.sources.AllowedHostsError` names a bad
+    entry), or None for any;
     ``lost_after`` s of silence before "lost"; ``max_size`` bytes; ``fr_step`` (see
     :class:`StreamMonitor`); ``firewall_to``: controller host (or ``(host, port)``) to send the
     stateful-firewall datagram to, None for none; callbacks ``on_frame(Received)``,
@@ -225,15 +254,20 @@ class Receiver:
                  max_size: int = MAX_DATAGRAM, fr_step: int = 1, firewall_to=None,
                  firewall_interval: float = 10.0, on_frame: Callable | None = None,
                  on_event: Callable | None = None, on_datagram: Callable | None = None,
-                 rcvbuf: int | None = None, poll_interval: float = 0.02):
+                 rcvbuf: int | None = DEFAULT_RCVBUF, poll_interval: float = 0.02):
         # everything that can be refused is checked before the socket exists
-        self.allowed_sources = None if allowed_sources is None else frozenset(
-            str(ipaddress.ip_address(a)) for a in allowed_sources)
+        if not isinstance(allowed_sources, SourceFilter):
+            allowed_sources = resolve_allowed_hosts(allowed_sources)
+        self.source_filter = allowed_sources
+        #: the allowed addresses (strings), None for any
+        self.allowed_sources = None if allowed_sources.accepts_any else frozenset(
+            str(a) for a in allowed_sources.addresses)
         self._monitor = StreamMonitor(lost_after=lost_after, fr_step=fr_step)
         self._sock = open_socket(port, multicast_group, interface, rcvbuf)
         self._port = self._sock.getsockname()[1]
         self.multicast_group, self.interface = multicast_group, interface
         self.max_size = max_size
+        self._buffer = bytearray(max_size + 1)  # one buffer for every recvfrom_into
         if isinstance(firewall_to, str):
             firewall_to = (firewall_to, FIREWALL_PORT)
         self.firewall_to, self.firewall_interval = firewall_to, firewall_interval
@@ -345,28 +379,36 @@ class Receiver:
             pass  # best effort: a missing route must not stop reception
 
     def _drain(self) -> list:
-        """Every datagram queued now: [(data, source, arrival)], oldest first, accepted only."""
+        """Datagrams queued now (at most :data:`DRAIN_BATCH`): [(data, source, arrival)],
+        oldest first, accepted only. A stranger's datagram costs one ``recvfrom_into`` into the
+        reused buffer and one cached address check; only accepted ones are copied."""
         got = []
         limit = self.max_size
-        allowed = self.allowed_sources
-        while True:
+        buf = self._buffer
+        view = memoryview(buf)
+        allows = self.source_filter.allows
+        recv = self._sock.recvfrom_into
+        oversize = rejected = 0
+        for _ in range(DRAIN_BATCH):
             try:
-                data, source = self._sock.recvfrom(limit + 1)
+                n, source = recv(buf)
             except (BlockingIOError, InterruptedError):
-                return got
+                break
             except OSError:
                 if self._stop:
-                    return got
+                    break
                 raise
-            arrival = time.monotonic()
-            if len(data) > limit:
-                with self._lock:
-                    self._monitor.observe_dropped(oversize=True)
-            elif allowed is not None and source[0] not in allowed:
-                with self._lock:
-                    self._monitor.observe_dropped(oversize=False)
+            if not allows(source[0]):
+                rejected += 1
+            elif n > limit:
+                oversize += 1
             else:
-                got.append((data, source, arrival))
+                got.append((bytes(view[:n]), source, time.monotonic()))
+        view.release()
+        if oversize or rejected:
+            with self._lock:
+                self._monitor.observe_dropped(oversize=oversize, rejected=rejected)
+        return got
 
     def _run(self) -> None:
         try:

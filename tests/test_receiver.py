@@ -269,3 +269,84 @@ def test_multicast_on_loopback(sender):
 def test_not_a_multicast_group_is_refused():
     with pytest.raises(ValueError, match="10.0.0.1 is not an IPv4 multicast address"):
         Receiver(port=0, multicast_group="10.0.0.1")
+
+
+# ---- forged and wrapping frame counters (pure) -----------------------------------------
+
+def test_monitor_forged_counter_is_a_resync_not_missing_frames():
+    m = StreamMonitor()
+    for k in range(10):
+        m.observe(100 + k, 1.0 + k / 60)
+    m.observe(999999999, 1.0 + 10 / 60)       # forged
+    m.observe(110, 1.0 + 11 / 60)             # the real stream again
+    m.observe(111, 1.0 + 12 / 60)
+    s = m.stats
+    assert s.missing_frames == 0 and s.gaps == 0
+    assert s.resyncs == 1 and s.out_of_order == 1
+    assert s.last_fr == 111
+
+
+def test_monitor_counter_wraps_at_32_bits_without_a_gap():
+    m = StreamMonitor()
+    t = 0.0
+    for fr in (2**32 - 2, 2**32 - 1, 0, 1, 3):
+        m.observe(fr, t)
+        t += 1 / 60
+    s = m.stats
+    assert (s.gaps, s.missing_frames, s.out_of_order, s.resyncs) == (1, 1, 0, 0)
+
+
+def test_monitor_gap_after_silence_is_bounded_by_elapsed_time():
+    m = StreamMonitor()
+    m.observe(1000, 0.0)
+    m.observe(1000 + 300, 1.0)                # 1 s of silence at 300 Hz: plausible
+    m.observe(1300 + 10**7, 1.01)             # not plausible within 10 ms
+    s = m.stats
+    assert (s.gaps, s.missing_frames, s.resyncs) == (1, 299, 1)
+
+
+# ---- source filtering across address families -----------------------------------------
+
+def _ipv6_loopback() -> bool:
+    try:
+        with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as s:
+            s.bind(("::1", 0))
+        return True
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not _ipv6_loopback(), reason="no IPv6 loopback on this host")
+def test_dual_stack_receiver_with_v4_mapped_and_v6_entries(sender):
+    with Receiver(port=0, interface="::", allowed_sources=["::ffff:127.0.0.1"]) as rx:
+        sender.sendto(encode(frame(5)), ("127.0.0.1", rx.port))
+        r = rx.next(timeout=2.0)
+        assert r is not None and r.frame.fr == 5
+        with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as tx6:
+            tx6.sendto(encode(frame(6)), ("::1", rx.port))
+            assert wait_for(lambda: rx.stats().rejected_sources == 1)
+    with Receiver(port=0, interface="::", allowed_sources=["::1", "localhost"]) as rx:
+        with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as tx6:
+            tx6.sendto(encode(frame(7)), ("::1", rx.port))
+            r = rx.next(timeout=2.0)
+            assert r is not None and r.frame.fr == 7
+
+
+def test_a_v4_mapped_entry_matches_a_v4_sender(sender):
+    with Receiver(port=0, allowed_sources=["::ffff:127.0.0.1"]) as rx:
+        sender.sendto(encode(frame(9)), ("127.0.0.1", rx.port))
+        r = rx.next(timeout=2.0)
+        assert r is not None and r.frame.fr == 9 and rx.stats().rejected_sources == 0
+
+
+def test_a_host_name_entry_is_resolved(sender):
+    with Receiver(port=0, allowed_sources=["localhost"]) as rx:
+        sender.sendto(encode(frame(3)), ("127.0.0.1", rx.port))
+        r = rx.next(timeout=2.0)
+        assert r is not None and r.frame.fr == 3
+
+
+def test_an_unresolvable_entry_is_a_clear_error_before_any_socket():
+    from vrfighter.drivers.sources import AllowedHostsError
+    with pytest.raises(AllowedHostsError, match=r"allowed_hosts\[1\]: host 'no-such-host.invalid'"):
+        Receiver(port=0, allowed_sources=["127.0.0.1", "no-such-host.invalid"])
