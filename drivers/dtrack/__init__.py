@@ -8,6 +8,8 @@
   ``Frame.errors`` (line, column, reason). The careful line parser, made from the table.
 - :mod:`.fastpath`: the bulk reader of canonical datagrams, made from the same table.
 - :mod:`.command`: the TCP command client (port 50105), a thin socket shell.
+- :mod:`.health`: tracker health (silent / back, rate, markers, st, ts2 delay) as a pure
+  state machine over arrival times, with the operator's alarm text.
 - :mod:`.encode`: ``encode(frame, eol="\\r\\n", record_sep="") -> bytes``, the byte-exact lines a
   controller writes; ``parse(encode(f)) == f`` for frames at print precision.
 
