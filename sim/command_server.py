@@ -29,15 +29,22 @@ public sources do not list a controller's): 1 unknown command, 2 no full access,
 
 from __future__ import annotations
 
+import errno
 import selectors
 import socket
 import threading
+import time
 from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
 DEFAULT_COMMAND_PORT = 50105
 MAX_COMMAND_LEN = 200       # the SDK's DTRACK2_PROT_MAXLEN
+MAX_REPLY_LEN = 512         # characters of one reply
+MAX_PENDING_OUTPUT = 65536  # bytes of replies a client may leave unread before it is dropped
+LISTEN_BACKLOG = 128
+SEND_BUFFER = 65536         # bytes of kernel send buffer per client
+MAX_MESSAGE_TEXT = 200      # characters of an event message's text
 
 ERR_UNKNOWN = 1
 ERR_ACCESS = 2
@@ -61,12 +68,13 @@ class Message:
     text: str
 
     def reply(self) -> str:
-        text = self.text.replace('"', "'")
+        text = self.text.replace('"', "'")[:MAX_MESSAGE_TEXT]
         return f'dtrack2 msg {self.origin} {self.status} {self.frame} 0x{self.error_id:08x} "{text}"'
 
 
 def error_reply(code: int, text: str) -> str:
-    """``dtrack2 err <code> "<text>"``."""
+    """``dtrack2 err <code> "<text>"`` (text shortened to :data:`MAX_MESSAGE_TEXT`)."""
+    text = text.replace('"', "'")[:MAX_MESSAGE_TEXT]
     return f'dtrack2 err {code} "{text}"'
 
 
@@ -171,37 +179,69 @@ def split_commands(buffer: bytes) -> tuple[list[bytes], bytes]:
     return complete, rest
 
 
+class _Client:
+    """One connection: bytes read but not yet a command, replies not yet sent, and times."""
+
+    __slots__ = ("sock", "inbox", "outbox", "since", "last_active", "write_stuck_since")
+
+    def __init__(self, sock: socket.socket, now: float):
+        self.sock = sock
+        self.inbox = bytearray()
+        self.outbox = bytearray()
+        self.since = now
+        self.last_active = now
+        self.write_stuck_since: float | None = None
+
+
 class CommandServer:
     """TCP command server in a thread: NUL-terminated commands in, NUL-terminated replies out.
 
     ``host``/``port``: where to listen (port 0 = an ephemeral port; see :attr:`port` after
-    :meth:`start`). The first connection still open has full access, later ones only ``get``.
-    A client that sends more than ``MAX_COMMAND_LEN`` bytes without a NUL gets an error and is
-    disconnected. Use as a context manager or call :meth:`start` and :meth:`stop`.
+    :meth:`start`); the listen backlog is :data:`LISTEN_BACKLOG`. Full access belongs to one
+    client at a time: the first connection, until it closes or stays idle (no command) for
+    ``idle_timeout`` s while another client sends one; then the oldest open or the active
+    client takes it over. Clients idle for ``close_idle_after`` s are disconnected.
+
+    Writes never block the server: each client's replies go to its own buffer, sent as the
+    socket takes them; a client that takes none of them for ``write_deadline`` s, or lets more
+    than :data:`MAX_PENDING_OUTPUT` bytes pile up, is disconnected. Replies are at most
+    :data:`MAX_REPLY_LEN` characters. A client that sends more than ``MAX_COMMAND_LEN`` bytes
+    without a NUL gets an error and is disconnected. When accepting fails for want of file
+    descriptors (EMFILE/ENFILE), the server stops accepting for ``accept_pause`` s instead of
+    spinning; ``accept_errors`` counts those. Use as a context manager or call :meth:`start`
+    and :meth:`stop`.
     """
 
     def __init__(self, state: ControllerState, host: str = "127.0.0.1",
-                 port: int = DEFAULT_COMMAND_PORT):
+                 port: int = DEFAULT_COMMAND_PORT, write_deadline: float = 2.0,
+                 idle_timeout: float = 30.0, close_idle_after: float = 600.0,
+                 accept_pause: float = 0.25):
         self.state = state
         self.host = host
         self._requested_port = port
         self.port: int | None = None
+        self.write_deadline, self.idle_timeout = write_deadline, idle_timeout
+        self.close_idle_after, self.accept_pause = close_idle_after, accept_pause
         self.connections_accepted = 0
+        self.accept_errors = 0
+        self.dropped_slow = 0
         self._listener: socket.socket | None = None
         self._thread: threading.Thread | None = None
         self._wake_r, self._wake_w = socket.socketpair()
         self._stopping = False
+        self._holder: _Client | None = None
 
     def start(self) -> "CommandServer":
         """Bind, listen and start serving; raises OSError if the port is taken."""
-        listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        family = socket.AF_INET6 if ":" in self.host else socket.AF_INET
+        listener = socket.socket(family, socket.SOCK_STREAM)
         listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             listener.bind((self.host, self._requested_port))
         except OSError:
             listener.close()
             raise
-        listener.listen(8)
+        listener.listen(LISTEN_BACKLOG)
         listener.setblocking(False)
         self._listener = listener
         self.port = listener.getsockname()[1]
@@ -227,66 +267,157 @@ class CommandServer:
     def __exit__(self, *exc) -> None:
         self.stop()
 
+    # ---- the thread ----
+
     def _serve(self) -> None:
         sel = selectors.DefaultSelector()
         sel.register(self._listener, selectors.EVENT_READ, "listen")
         sel.register(self._wake_r, selectors.EVENT_READ, "wake")
-        clients: dict[socket.socket, bytearray] = {}   # insertion order = connection order
+        clients: dict[socket.socket, _Client] = {}   # insertion order = connection order
+        accept_again = None  # while accepting is paused: when to resume (monotonic s)
         try:
             while not self._stopping:
-                for key, _ in sel.select(timeout=0.5):
+                now = time.monotonic()
+                if accept_again is not None and now >= accept_again:
+                    sel.register(self._listener, selectors.EVENT_READ, "listen")
+                    accept_again = None
+                timeout = 0.25 if accept_again is None else max(0.0, min(0.25, accept_again - now))
+                for key, events in sel.select(timeout=timeout):
                     if key.data == "wake":
                         return
                     if key.data == "listen":
-                        self._accept(sel, clients)
-                    else:
-                        self._read(key.fileobj, sel, clients)
+                        if not self._accept(sel, clients):
+                            sel.unregister(self._listener)
+                            accept_again = time.monotonic() + self.accept_pause
+                        continue
+                    client = clients.get(key.fileobj)
+                    if client is None:
+                        continue
+                    if events & selectors.EVENT_WRITE:
+                        self._flush(client, sel, clients)
+                    if events & selectors.EVENT_READ and key.fileobj in clients:
+                        self._read(client, sel, clients)
+                self._sweep(sel, clients, time.monotonic())
         finally:
             for conn in list(clients):
-                sel.unregister(conn)
+                try:
+                    sel.unregister(conn)
+                except (KeyError, ValueError):
+                    pass
                 conn.close()
             sel.close()
             self._listener.close()
 
-    def _accept(self, sel, clients) -> None:
-        try:
-            conn, _ = self._listener.accept()
-        except OSError:
-            return
-        conn.setblocking(True)
-        conn.settimeout(2.0)
-        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        clients[conn] = bytearray()
-        sel.register(conn, selectors.EVENT_READ, "client")
-        self.connections_accepted += 1
+    def _accept(self, sel, clients) -> bool:
+        """Accept what is queued (a few at a time); False when out of file descriptors."""
+        for _ in range(64):
+            try:
+                conn, _ = self._listener.accept()
+            except (BlockingIOError, InterruptedError):
+                return True
+            except OSError as err:
+                if err.errno in (errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM):
+                    self.accept_errors += 1
+                    return False
+                return True  # e.g. ECONNABORTED: that one is gone, the rest may follow
+            conn.setblocking(False)
+            try:
+                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                # replies are tiny: a small send buffer makes a client that never reads show soon
+                conn.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER)
+            except OSError:
+                pass
+            client = _Client(conn, time.monotonic())
+            clients[conn] = client
+            if self._holder is None:
+                self._holder = client
+            sel.register(conn, selectors.EVENT_READ, "client")
+            self.connections_accepted += 1
+        return True
 
-    def _read(self, conn: socket.socket, sel, clients) -> None:
+    def _full_access(self, client: _Client, clients, now: float) -> bool:
+        holder = self._holder
+        if holder is None or holder.sock not in clients:
+            holder = self._holder = client
+        elif holder is not client and now - holder.last_active > self.idle_timeout:
+            holder = self._holder = client  # the idle holder gives full access up
+        return holder is client
+
+    def _read(self, client: _Client, sel, clients) -> None:
         try:
-            data = conn.recv(4096)
+            data = client.sock.recv(4096)
+        except (BlockingIOError, InterruptedError):
+            return
         except OSError:
             data = b""
         if not data:
-            self._drop(conn, sel, clients)
+            self._drop(client, sel, clients)
             return
-        buffer = clients[conn]
-        buffer.extend(data)
-        complete, rest = split_commands(bytes(buffer))
-        full_access = next(iter(clients)) is conn
-        try:
-            for raw in complete:
-                text = raw.decode("ascii", errors="replace").strip("\r\n")
-                conn.sendall(self.state.handle(text, full_access).encode("ascii", "replace") + b"\0")
-            if len(rest) > MAX_COMMAND_LEN:
-                conn.sendall(error_reply(ERR_TOO_LONG, "command not NUL-terminated").encode() + b"\0")
-                self._drop(conn, sel, clients)
-                return
-        except OSError:
-            self._drop(conn, sel, clients)
+        client.inbox.extend(data)
+        complete, rest = split_commands(bytes(client.inbox))
+        client.inbox = bytearray(rest)
+        now = time.monotonic()
+        for raw in complete:
+            text = raw.decode("ascii", errors="replace").strip("\r\n")
+            full = self._full_access(client, clients, now)
+            client.last_active = now
+            self._queue(client, self.state.handle(text, full))
+        if len(rest) > MAX_COMMAND_LEN:
+            self._queue(client, error_reply(ERR_TOO_LONG, "command not NUL-terminated"))
+            self._flush(client, sel, clients)
+            self._drop(client, sel, clients)
             return
-        clients[conn] = bytearray(rest)
+        if client.outbox:
+            self._flush(client, sel, clients)
 
     @staticmethod
-    def _drop(conn, sel, clients) -> None:
-        sel.unregister(conn)
-        clients.pop(conn, None)
-        conn.close()
+    def _queue(client: _Client, reply: str) -> None:
+        if len(reply) > MAX_REPLY_LEN:
+            reply = error_reply(ERR_PARAMETER, "reply too long")
+        client.outbox += reply.encode("ascii", "replace") + b"\0"
+
+    def _flush(self, client: _Client, sel, clients) -> None:
+        """Send what the socket takes now; wait for writability for the rest."""
+        if client.sock not in clients:
+            return
+        try:
+            sent = client.sock.send(client.outbox) if client.outbox else 0
+        except (BlockingIOError, InterruptedError):
+            sent = 0
+        except OSError:
+            self._drop(client, sel, clients)
+            return
+        del client.outbox[:sent]
+        now = time.monotonic()
+        if client.outbox:
+            if len(client.outbox) > MAX_PENDING_OUTPUT:
+                self.dropped_slow += 1
+                self._drop(client, sel, clients)
+                return
+            if sent or client.write_stuck_since is None:
+                client.write_stuck_since = now
+            sel.modify(client.sock, selectors.EVENT_READ | selectors.EVENT_WRITE, "client")
+        else:
+            client.write_stuck_since = None
+            sel.modify(client.sock, selectors.EVENT_READ, "client")
+
+    def _sweep(self, sel, clients, now: float) -> None:
+        """Disconnect clients that take no replies within the deadline or idle too long."""
+        for client in list(clients.values()):
+            stuck = client.write_stuck_since
+            if stuck is not None and now - stuck > self.write_deadline:
+                self.dropped_slow += 1
+                self._drop(client, sel, clients)
+            elif now - client.last_active > self.close_idle_after:
+                self._drop(client, sel, clients)
+
+    def _drop(self, client: _Client, sel, clients) -> None:
+        if clients.pop(client.sock, None) is None:
+            return
+        try:
+            sel.unregister(client.sock)
+        except (KeyError, ValueError):
+            pass
+        client.sock.close()
+        if self._holder is client:
+            self._holder = next(iter(clients.values()), None)  # the oldest still open

@@ -218,3 +218,38 @@ def test_nobody_listening():
     probe.close()
     with pytest.raises(ConnectionError, match=f"127.0.0.1:{port}: cannot connect"):
         DTrackCommand("127.0.0.1", port, timeout=1.0).connect()
+
+
+@pytest.mark.parametrize("reply", [
+    b"dtrack2 err " + b"9" * 5000 + b"\0",
+    b"dtrack2 err 12345678901234567890 \"x\"\0",
+    b"\xff\xfe\x00",
+    b"dtrack2 msg\0",
+    b"HTTP/1.1 400 Bad Request\r\n\r\n\0",
+])
+def test_malformed_replies_are_protocol_errors_with_a_message(reply):
+    fake = FakeController(lambda cmd: reply)
+    try:
+        with DTrackCommand("127.0.0.1", fake.port, timeout=2.0) as c:
+            with pytest.raises(CommandProtocolError) as info:
+                c.tracking_start()
+            text = str(info.value)
+            assert "127.0.0.1" in text and "'dtrack2 tracking start'" in text
+            assert len(text) < 400  # the reply is quoted, not dumped
+    finally:
+        fake.close()
+
+
+def test_a_reply_longer_than_the_bound_is_a_protocol_error():
+    fake = FakeController(lambda cmd: b"dtrack2 set status active " + b"m" * 10000 + b"\0")
+    try:
+        with DTrackCommand("127.0.0.1", fake.port, timeout=2.0) as c:
+            with pytest.raises(CommandProtocolError, match="(more|longer) than 4096"):
+                c.status_active()
+    finally:
+        fake.close()
+
+
+def test_parse_reply_never_raises_on_huge_numbers():
+    assert parse_reply("dtrack2 err " + "9" * 5000).kind == "other"
+    assert parse_reply('dtrack2 err 7 "' + "x" * 5000 + '"').code == 7

@@ -111,3 +111,124 @@ def test_port_in_use_is_an_oserror():
             CommandServer(ControllerState(), "127.0.0.1", blocker.getsockname()[1]).start()
     finally:
         blocker.close()
+
+
+# ---- misbehaving clients (loopback, bounded) -------------------------------------------
+
+import subprocess
+import sys
+import textwrap
+import time
+
+from vrfighter.sim.command_server import LISTEN_BACKLOG
+
+
+def _connect(port, timeout=2.0):
+    s = socket.create_connection(("127.0.0.1", port), timeout=timeout)
+    return s
+
+
+def test_backlog_takes_a_burst_of_clients_quickly():
+    assert LISTEN_BACKLOG >= 64
+    with CommandServer(ControllerState(), port=0) as server:
+        start = time.monotonic()
+        clients = [_connect(server.port) for _ in range(150)]
+        try:
+            assert time.monotonic() - start < 5.0
+            assert exchange(clients[-1], "dtrack2 get system access") == "dtrack2 set system access none"
+        finally:
+            for c in clients:
+                c.close()
+
+
+def test_a_client_that_never_reads_does_not_delay_another():
+    with CommandServer(ControllerState(), port=0, write_deadline=0.5) as server:
+        hog = _connect(server.port)
+        hog.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        other = _connect(server.port)
+        try:
+            # tens of thousands of pipelined commands whose replies are never read
+            def flood():
+                try:
+                    hog.sendall(b"dtrack2 get status active\0" * 40000)
+                except OSError:
+                    pass  # dropped by the server
+            import threading
+            pusher = threading.Thread(target=flood, daemon=True)
+            pusher.start()
+            time.sleep(0.2)
+            start = time.monotonic()
+            assert exchange(other, "dtrack2 get status active") == "dtrack2 set status active none"
+            assert time.monotonic() - start < 0.3
+            deadline = time.monotonic() + 3.0
+            while server.dropped_slow == 0 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert server.dropped_slow >= 1
+            assert exchange(other, "dtrack2 get system access") == "dtrack2 set system access full"
+            pusher.join(3.0)
+        finally:
+            hog.close()
+            other.close()
+
+
+def test_an_idle_first_client_gives_full_access_up():
+    with CommandServer(ControllerState(), port=0, idle_timeout=0.3) as server:
+        first, second = _connect(server.port), _connect(server.port)
+        try:
+            assert exchange(first, "dtrack2 get system access") == "dtrack2 set system access full"
+            assert exchange(second, "dtrack2 tracking start").startswith("dtrack2 err 2 ")
+            time.sleep(0.45)
+            assert exchange(second, "dtrack2 tracking start") == "dtrack2 ok"
+            assert exchange(second, "dtrack2 get system access") == "dtrack2 set system access full"
+            assert exchange(first, "dtrack2 get system access") == "dtrack2 set system access none"
+        finally:
+            first.close()
+            second.close()
+
+
+def test_replies_are_bounded():
+    state = ControllerState()
+    state.post_message(Message("dtrack2", "info", 1, 0, "x" * 10000))
+    assert len(state.handle("dtrack2 getmsg")) < 300
+    assert len(state.handle("dtrack2 get " + "y" * 180)) < 300
+
+
+def test_out_of_file_descriptors_is_no_busy_loop():
+    """In a child process (its own descriptor limit): fill the table, then measure the
+    process's CPU time over 1 s while connections wait in the backlog."""
+    script = textwrap.dedent("""
+        import resource, socket, time
+        from vrfighter.sim.command_server import CommandServer, ControllerState
+        server = CommandServer(ControllerState(), port=0).start()
+        soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+        resource.setrlimit(resource.RLIMIT_NOFILE, (64, hard))
+        held = []
+        try:
+            while True:
+                held.append(socket.socket())
+        except OSError:
+            pass
+        for s in held[-6:]:
+            s.close()
+        held = held[:-6]
+        clients = []
+        for _ in range(3):  # each takes one descriptor here; the server cannot accept them
+            c = socket.socket()
+            c.setblocking(False)
+            try:
+                c.connect(("127.0.0.1", server.port))
+            except BlockingIOError:
+                pass
+            clients.append(c)
+        time.sleep(0.2)
+        before = resource.getrusage(resource.RUSAGE_SELF)
+        time.sleep(1.0)
+        after = resource.getrusage(resource.RUSAGE_SELF)
+        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+        print(cpu, server.accept_errors)
+    """)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0, out.stderr[-2000:]
+    cpu, errors = out.stdout.split()
+    assert int(errors) >= 1          # it did run out
+    assert float(cpu) < 0.3, cpu     # and did not spin (a busy loop uses ~1 s)

@@ -27,10 +27,11 @@ from typing import NamedTuple
 
 DEFAULT_PORT = 50105
 MAX_COMMAND = 200                 # characters; ART's SDK limit (DTRACK2_PROT_MAXLEN)
-MAX_REPLY = 65536                 # bytes buffered before a reply without NUL is an error
+MAX_REPLY = 4096                  # bytes of one reply (DTrack's are short); longer is an error
+_SHOWN = 80                       # characters of a bad reply quoted in a message
 STATUS_VALUES = ("none", "mea", "cal", "wait", "err")
 
-_ERR = re.compile(r'dtrack2 err (-?\d+)(?: "(.*)")?\s*\Z', re.S)
+_ERR = re.compile(r'dtrack2 err (-?\d{1,9})(?: "(.*)")?\s*\Z', re.S)
 _MSG = re.compile(r'dtrack2 msg (\S+) (\S+) (\S+) (\S+)(?: "(.*)")?\s*\Z', re.S)
 
 
@@ -92,7 +93,8 @@ def encode_command(command: str) -> bytes:
 
 
 def parse_reply(text: str) -> Reply:
-    """Classify one reply (without its NUL; trailing blanks and CR/LF are ignored)."""
+    """Classify one reply (without its NUL; trailing blanks and CR/LF are ignored). Never
+    raises: anything malformed (``dtrack2 err <5000 digits>``, binary junk) is kind "other"."""
     t = text.strip()
     if t == "dtrack2 ok":
         return Reply("ok", t)
@@ -125,6 +127,8 @@ class ReplySplitter:
             nul = self._buf.find(b"\0")
             if nul < 0:
                 break
+            if nul > self.max_reply:
+                raise CommandProtocolError(f"reply of {nul} bytes (more than {self.max_reply})")
             out.append(self._buf[:nul].decode("latin-1"))
             del self._buf[:nul + 1]
         if len(self._buf) > self.max_reply:
@@ -189,7 +193,8 @@ class DTrackCommand:
     # ---- raw exchange ----
 
     def send(self, command: str) -> Reply:
-        """Send one command and return its reply (any kind; nothing raised for "err")."""
+        """Send one command and return its reply ("ok", "err", "set" or "msg"; nothing raised
+        for "err"). A malformed reply raises :class:`CommandProtocolError` quoting its start."""
         data = encode_command(command)
         self.connect()
         try:
@@ -197,7 +202,13 @@ class DTrackCommand:
         except OSError as err:
             self.close()
             raise ConnectionError(f"DTrack controller {self.where}: sending {command!r} failed: {err}") from err
-        return parse_reply(self._receive(command))
+        reply = parse_reply(self._receive(command))
+        if reply.kind == "other":
+            shown = reply.text[:_SHOWN] + ("..." if len(reply.text) > _SHOWN else "")
+            raise CommandProtocolError(f"DTrack controller {self.where}: {command!r} answered "
+                                       f"with a malformed reply {shown!r} ({len(reply.text)} "
+                                       "characters)")
+        return reply
 
     def _receive(self, command: str) -> str:
         if self._queued:
@@ -235,12 +246,12 @@ class DTrackCommand:
         self._raise_for(command, reply)
         if reply.kind != "ok":
             raise CommandProtocolError(f"DTrack controller {self.where}: {command!r} answered "
-                                       f"{reply.text!r}, expected 'dtrack2 ok'")
+                                       f"{reply.text[:_SHOWN]!r}, expected 'dtrack2 ok'")
 
     def _raise_for(self, command: str, reply: Reply) -> None:
         if reply.kind == "err":
             raise CommandError(f"DTrack controller {self.where}: {command!r} failed: error "
-                               f"{reply.code} \"{reply.message}\"", reply.code, reply.message)
+                               f"{reply.code} \"{reply.message[:200]}\"", reply.code, reply.message)
 
     # ---- the commands ----
 
@@ -254,7 +265,7 @@ class DTrackCommand:
         prefix = param + " "
         if reply.kind != "set" or not reply.value.startswith(prefix):
             raise CommandProtocolError(f"DTrack controller {self.where}: {command!r} answered "
-                                       f"{reply.text!r}, expected 'dtrack2 set {param} <value>'")
+                                       f"{reply.text[:_SHOWN]!r}, expected 'dtrack2 set {param} <value>'")
         return _unquote(reply.value[len(prefix):].strip())
 
     def tracking_start(self) -> None:
@@ -284,6 +295,6 @@ class DTrackCommand:
                 return out
             if reply.kind != "msg":
                 raise CommandProtocolError(f"DTrack controller {self.where}: 'dtrack2 getmsg' answered "
-                                           f"{reply.text!r}, expected 'dtrack2 msg ...' or 'dtrack2 ok'")
+                                           f"{reply.text[:_SHOWN]!r}, expected 'dtrack2 msg ...' or 'dtrack2 ok'")
             out.append(reply.msg)
         return out
