@@ -7,6 +7,11 @@ thread does the I/O, so the frame loop never waits for the port, even a blocked 
 marker's request and send times (the trigger's clock, seconds) are kept as a :class:`Marker`
 for the session log (:meth:`Trigger.markers`, or the ``on_sent`` callback).
 
+Unplugging survives, as the keypad's reader does: when a write to a port the trigger opened
+itself fails, the writer closes it, reopens the same path (a USB adapter that comes back under
+the same name or udev symlink) and tries that marker once more; while the port is missing it
+retries every ``retry_s`` seconds and markers fail (counted, with the reason) until it is back.
+
 Rig-file fields this module expects (table ``[devices.trigger]``): ``port`` (a device path such as
 ``"/dev/ttyUSB0"`` or a pyserial URL: ``"loop://"``, ``"socket://host:port"``), ``baudrate``
 (default 115200), ``xonxoff`` / ``rtscts`` (flow control, default false), ``pulse_s`` (optional; seconds before ``reset_code`` is sent), ``reset_code``
@@ -139,7 +144,7 @@ class Trigger:
                  write_timeout_s: float | None = 1.0, xonxoff: bool = False, rtscts: bool = False,
                  drain: bool = True, max_pending: int = 1024,
                  on_sent: Callable[[Marker], None] | None = None,
-                 clock: Callable[[], float] = time.perf_counter):
+                 clock: Callable[[], float] = time.perf_counter, retry_s: float = 1.0):
         self.codes = {event: _byte(code, f"code of {event.value}")
                       for event, code in (codes if codes is not None else DEFAULT_CODES).items()}
         self.reset_code = _byte(reset_code, "reset_code")
@@ -154,9 +159,14 @@ class Trigger:
         self.drain = drain
         self.on_sent = on_sent
         self.clock = clock
+        self.retry_s = retry_s
+        self.reconnects = 0
+        self.last_error: str | None = None
+        self._open_args = (baudrate, write_timeout_s, xonxoff, rtscts)
+        self._next_retry = 0.0
         if isinstance(port, str):
             self.url = port
-            self.port = open_port(port, baudrate, write_timeout_s, xonxoff, rtscts)
+            self.port = open_port(port, *self._open_args)
             self._owns_port = True
         else:
             self.url = getattr(port, "port", None) or repr(port)
@@ -204,26 +214,82 @@ class Trigger:
             except queue.Empty:
                 return out
 
+    @property
+    def connected(self) -> bool:
+        """False while an owned port is unplugged and being retried."""
+        return self.port is not None
+
     def _write(self, code: int) -> float:
+        if self.port is None:
+            raise TriggerError(f"trigger port {self.url} is not connected ({self.last_error})")
         self.port.write(bytes([code]))
         if self.drain:
             self.port.flush()
         return self.clock()
 
+    def _disconnect(self, err: BaseException) -> None:
+        """Close an owned port after a failure (it is reopened by :meth:`_reopen`)."""
+        self.last_error = str(err) or type(err).__name__
+        if not self._owns_port or self.port is None:
+            return
+        try:
+            self.port.close()
+        except Exception:  # noqa: BLE001 - a dead port may fail to close, too
+            pass
+        self.port = None
+        self._next_retry = 0.0
+        log.warning("trigger: lost %s (%s); reopening every %g s", self.url, self.last_error,
+                    self.retry_s)
+
+    def _reopen(self) -> bool:
+        """Open the owned port again if it is closed and a retry is due; True when open."""
+        if self.port is not None:
+            return True
+        now = time.monotonic()
+        if not self._owns_port or now < self._next_retry:
+            return False
+        try:
+            self.port = open_port(self.url, *self._open_args)
+        except TriggerError as err:
+            self.last_error = str(err)
+            self._next_retry = now + self.retry_s
+            return False
+        self.reconnects += 1
+        log.warning("trigger: %s reopened", self.url)
+        return True
+
+    def _pulse(self, code: int) -> tuple[float, float | None]:
+        sent = self._write(code)
+        reset = None
+        if self.pulse_s is not None:
+            time.sleep(max(0.0, sent + self.pulse_s - self.clock()))
+            reset = self._write(self.reset_code)
+        return sent, reset
+
     def _run(self) -> None:
         while True:
-            item = self._queue.get()
+            waiting = self.port is None and self._owns_port
+            try:
+                item = self._queue.get(timeout=self.retry_s if waiting else None)
+            except queue.Empty:
+                self._reopen()
+                continue
             if item is _STOP:
                 return
             if self._abort.is_set():
                 continue
             event, code, requested = item
             try:
-                sent = self._write(code)
-                reset = None
-                if self.pulse_s is not None:
-                    time.sleep(max(0.0, sent + self.pulse_s - self.clock()))
-                    reset = self._write(self.reset_code)
+                try:
+                    self._reopen()
+                    sent, reset = self._pulse(code)
+                except Exception as first:  # noqa: BLE001 - unplugged? reopen and try once more
+                    if not self._owns_port:
+                        raise
+                    self._disconnect(first)
+                    if not self._reopen():
+                        raise
+                    sent, reset = self._pulse(code)
                 marker = Marker(event, code, requested, sent, reset)
                 if self._failing:
                     log.warning("trigger: %s writes again", self.url)
@@ -272,7 +338,7 @@ class Trigger:
                 return unsent
         else:
             unsent = 0
-        if self._owns_port:
+        if self._owns_port and self.port is not None:
             try:
                 self.port.close()
             except Exception:

@@ -264,3 +264,85 @@ def wait(predicate, timeout=3.0):
             return True
         time.sleep(0.002)
     return False
+
+
+# ---- unplug and replug (a pty behind a udev-like symlink) ------------------------------
+
+class _Pty:
+    """A pty whose slave is reached through ``link``; ``unplug`` closes the master (the
+    device vanishes), ``replug`` makes a new pty and points the link at it."""
+
+    def __init__(self, link):
+        self.link = link
+        self.master = None
+        self.replug()
+
+    def replug(self):
+        master, slave = os.openpty()
+        os.set_blocking(master, False)
+        name = os.ttyname(slave)
+        os.close(slave)  # the device stays while the master is open
+        tmp = str(self.link) + ".new"
+        os.symlink(name, tmp)
+        os.replace(tmp, self.link)
+        self.master = master
+
+    def unplug(self):
+        os.close(self.master)
+        self.master = None
+        os.unlink(self.link)
+
+    def read(self):
+        try:
+            return os.read(self.master, 4096)
+        except (BlockingIOError, OSError):
+            time.sleep(0.002)
+            return b""
+
+    def close(self):
+        if self.master is not None:
+            os.close(self.master)
+
+
+def test_trigger_reopens_the_port_after_an_unplug(tmp_path):
+    dev = _Pty(tmp_path / "ttyTRIGGER")
+    trigger = tr.Trigger(str(dev.link), codes=CODES, retry_s=0.05)
+    try:
+        trigger.send(E.HIT)
+        assert read_exactly(dev.read, 1) == bytes([CODES[E.HIT]])
+        dev.unplug()
+        trigger.send(E.MISS)                      # lost: nothing is plugged in
+        assert wait(lambda: trigger.pending == 0 and not trigger.connected, timeout=3.0)
+        dev.replug()
+        assert wait(lambda: trigger.connected, timeout=3.0)  # the retry timer reopened it
+        for event in (E.STRIKE_COMMANDED, E.STRIKE_START, E.HIT):
+            assert trigger.send(event)
+        got = read_exactly(dev.read, 3)
+        assert got == bytes([CODES[E.STRIKE_COMMANDED], CODES[E.STRIKE_START], CODES[E.HIT]])
+        assert trigger.reconnects >= 1
+        markers = trigger.markers()
+        assert [m.error is None for m in markers] == [True, False, True, True, True]
+    finally:
+        trigger.close()
+        dev.close()
+
+
+def test_a_replug_between_markers_loses_none(tmp_path):
+    """Unplugged and back before the next marker: the stale port fails, is reopened, and the
+    marker is written once more."""
+    dev = _Pty(tmp_path / "ttyTRIGGER")
+    trigger = tr.Trigger(str(dev.link), codes=CODES, retry_s=10.0)
+    try:
+        trigger.send(E.HIT)
+        assert read_exactly(dev.read, 1) == bytes([CODES[E.HIT]])
+        dev.unplug()
+        dev.replug()
+        for event in (E.MISS, E.MARK, E.HIT):
+            trigger.send(event)
+        assert read_exactly(dev.read, 3) == bytes([CODES[E.MISS], CODES[E.MARK], CODES[E.HIT]])
+        assert wait(lambda: trigger.pending == 0)
+        time.sleep(0.05)
+        assert all(m.error is None for m in trigger.markers())
+    finally:
+        trigger.close()
+        dev.close()
