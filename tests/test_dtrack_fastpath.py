@@ -189,11 +189,22 @@ def test_crafted_32_kib_datagrams_take_a_few_ms():
              b"fr 1\r\n" + b"6d x\r\n" * 5400, b"x\n" * 16000, b"fr 1\n" * 6500,
              b"fr 1\r\n" + b"\r\n" * 16000, b"fr 1\r\n" + b" \r\n" * 10900,
              b"fr 1\r\n3d 2000 " + b"[1 1.0][1 2 3]" * 2000]
+    tokens = ["1500.250"] * 10000
     for data in cases:
         assert len(data) <= 32768
         parse(data)  # warm
         best = min(_timed(data) for _ in range(5))
-        assert best < 0.025, (data[:30], best)  # a few ms on an idle machine (the bench reports the worst)
+        # about 5 ms on an idle machine (the bench reports the worst); on a loaded one, compared
+        # with 10,000 float() calls measured now (about 0.4 ms idle)
+        ref = min(_timed_call(lambda: list(map(float, tokens))) for _ in range(5))
+        assert best < 0.025 or best < 15 * ref, (data[:30], best, ref)
+
+
+def _timed_call(fn):
+    import time
+    start = time.perf_counter()
+    fn()
+    return time.perf_counter() - start
 
 
 def _timed(data):

@@ -5,7 +5,8 @@
   rotation ``b0..b8``) with converted accessors (``pos_m``, ``rot_matrix``). See its docstring.
 - :mod:`.layouts`: the table of the fixed-shape lines' record layouts (written once).
 - :mod:`.parse`: ``parse(datagram: bytes) -> Frame``; never raises, lists bad lines in
-  ``Frame.errors`` (line, column, reason). The careful line parser, made from the table.
+  ``Frame.errors`` (line, column, reason). The careful line parser, made from the table;
+  :mod:`.values` (careful value readers) and :mod:`.variable` (the value-dependent lines).
 - :mod:`.fastpath`: the bulk reader of canonical datagrams, made from the same table.
 - :mod:`.command`: the TCP command client (port 50105), a thin socket shell.
 - :mod:`.health`: tracker health (silent / back, rate, markers, st, ts2 delay) as a pure

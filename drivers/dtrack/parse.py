@@ -33,24 +33,16 @@ from itertools import chain, repeat
 from operator import getitem as _getitem
 from operator import gt as _gt
 
-from .fastpath import MAX_DIGITS as _MAX_DIGITS
 from .fastpath import FastPath
-from .frame import (CameraStatus, Finger, Flystick, Frame, Hand, Human, Joint, ParseError,
-                    SystemStatus, Tool, buttons_from_bits)
+from .frame import Frame, ParseError
 from .layouts import LAYOUTS, Layout
+from .values import (_MAX_DIGITS, _Bad, _Blocks, _float_columns, _head, _int_at,
+                     _no_blocks)
+from .variable import HANDLERS as _VARIABLE_HANDLERS
+from .variable import MAX_BUTTONS, MAX_JOYSTICKS  # noqa: F401 - part of this module's API
 
 MAX_ERRORS = 100
 #: Limits on per-record counts that size allocations (far above any real device).
-MAX_BUTTONS = 256
-MAX_JOYSTICKS = 64
-#: Limits on the records of the value-dependent lines (Flysticks, tools, hands and human
-#: models per line, fingers per hand, joints per model, cameras, status groups): far above
-#: any real setup, and they keep a crafted 32 KiB datagram within a few milliseconds.
-MAX_RECORDS = 64
-MAX_FINGERS = 5
-MAX_JOINTS = 32
-MAX_CAMERAS = 256
-MAX_STATUS_GROUPS = 8
 
 _IDENT = re.compile(r"[0-9a-z]+\Z")
 _TOKEN = re.compile(r"\S+")
@@ -61,135 +53,6 @@ MAX_LINES = 1024
 
 
 _new = tuple.__new__
-
-
-class _Bad(Exception):
-    """A malformed line. ``where`` locates it for :func:`_column`: ("head", token index) |
-    ("block", block index, token index or None) | ("after", block index) | ("col", 0-based
-    column) | ("end",)."""
-
-    def __init__(self, reason: str, where: tuple):
-        super().__init__(reason)
-        self.reason = reason
-        self.where = where
-
-
-class _Blocks:
-    """A line's blocks, split into tokens when a handler looks at one (so thousands of empty
-    ``[]`` cost one split, not one list each). ``parts``: the text after each '[' of a
-    well-formed line (the block's values, its ']' and the blanks after it)."""
-
-    __slots__ = ("parts", "text")
-
-    def __init__(self, parts: list, text: str = ""):
-        self.parts, self.text = parts, text
-
-    def __len__(self) -> int:
-        return len(self.parts)
-
-    def __getitem__(self, k: int) -> list:
-        return self.parts[k].partition("]")[0].split()
-
-    def token_lists(self) -> list:
-        """Every block's tokens, each list ending with the block's "]"."""
-        return list(map(str.split, self.text.replace("]", " ]").split("[")[1:]))
-
-    def first_nonblank(self, start: int):
-        """Index of the first block from ``start`` that holds a value, or None."""
-        rest = self.parts[start:]
-        if not rest or not "".join(rest).replace("]", " ").strip():
-            return None
-        return next(k for k in range(start, len(self.parts)) if self[k])
-
-
-# ---- number readers ------------------------------------------------------------------------
-
-def _finite(vals) -> bool:
-    s = sum(vals)
-    if s - s == 0.0:
-        return True
-    return all(v - v == 0.0 for v in vals)  # the sum of finite values may still overflow
-
-def _floats(blocks: list, k: int, n: int) -> tuple:
-    """The first ``n`` values of block ``k`` as floats (extra values are ignored)."""
-    toks = blocks[k]
-    if len(toks) < n:
-        raise _Bad(f"block has {len(toks)} values, {n} needed", ("block", k, len(toks)))
-    if len(toks) > n:
-        toks = toks[:n]
-    try:
-        vals = tuple(map(float, toks))
-    except ValueError:
-        for t, tok in enumerate(toks):
-            try:
-                float(tok)
-            except ValueError:
-                raise _Bad(f"not a number: {tok[:20]!r}", ("block", k, t)) from None
-        raise  # unreachable: one token failed above
-    if not _finite(vals):
-        for t, v in enumerate(vals):
-            if v - v != 0.0:
-                raise _Bad(f"not a finite number: {toks[t][:20]!r}", ("block", k, t))
-    return vals
-
-def _int_at(tok: str, where: tuple, what: str) -> int:
-    if len(tok) > _MAX_DIGITS:
-        raise _Bad(f"{what} out of range: {tok[:20]!r}...", where)
-    try:
-        v = int(tok)
-    except ValueError:
-        raise _Bad(f"{what} is not an integer: {tok[:20]!r}", where) from None
-    if v < 0:
-        raise _Bad(f"{what} is negative: {tok[:20]!r}", where)
-    return v
-
-def _head(head: list, n: int, names: tuple) -> list:
-    """Exactly ``n`` header values (counts, non-negative integers)."""
-    if len(head) < n:
-        raise _Bad(f"missing {names[len(head)]}", ("head", len(head)))
-    if len(head) > n:
-        raise _Bad(f"unexpected value {head[n][:20]!r} after the {names[n - 1]}", ("head", n))
-    return [_int_at(head[i], ("head", i), names[i]) for i in range(n)]
-
-def _ints(blocks: list, k: int, n: int, what: tuple) -> list:
-    toks = blocks[k]
-    if len(toks) < n:
-        raise _Bad(f"block has {len(toks)} values, {n} needed", ("block", k, len(toks)))
-    return [_int_at(toks[i], ("block", k, i), what[i]) for i in range(n)]
-
-def _id_and_float(blocks: list, k: int, what: str) -> tuple[int, float]:
-    """A block starting ``[id value ...]``, e.g. ``[id qu]``; ``what`` names the id."""
-    toks = blocks[k]
-    if len(toks) < 2:
-        raise _Bad(f"block has {len(toks)} values, 2 needed", ("block", k, len(toks)))
-    return _int_at(toks[0], ("block", k, 0), what), _floats(blocks, k, 2)[1]
-
-def _at_most(value: int, limit: int, what: str, where: tuple) -> int:
-    if value > limit:
-        raise _Bad(f"{value} {what} (more than {limit})", where)
-    return value
-
-
-def _no_blocks(blocks: list) -> None:
-    if blocks:
-        raise _Bad("unexpected block", ("block", 0, None))
-
-def _float_columns(toks: list, cols: tuple, k: int) -> list:
-    """The values at ``cols`` of block ``k`` (tokens ``toks``) as finite floats."""
-    try:
-        vals = [float(toks[c]) for c in cols]
-    except ValueError:
-        for c in cols:
-            try:
-                float(toks[c])
-            except ValueError:
-                raise _Bad(f"not a number: {toks[c][:20]!r}", ("block", k, c)) from None
-        raise  # unreachable: one token failed above
-    if not _finite(vals):
-        for c, v in zip(cols, vals):
-            if v - v != 0.0:
-                raise _Bad(f"not a finite number: {toks[c][:20]!r}", ("block", k, c))
-    return vals
 
 
 # ---- the fixed-shape lines: one handler per layout of the table --------------------------
@@ -306,172 +169,9 @@ def _layout_handler(layout: Layout):
 
 # ---- the value-dependent lines: hand-written handlers -------------------------------------
 
-def _buttons(words: list, nbt: int) -> tuple[bool, ...]:
-    out = []
-    for w, word in enumerate(words):
-        out.extend(buttons_from_bits(word & 0xFFFFFFFF, min(32, nbt - 32 * w)))
-    return tuple(out)
-
-
-def _words(blocks, k, count):
-    toks = blocks[k]
-    words = []
-    for t in range(count):
-        tok = toks[t]
-        if len(tok) > _MAX_DIGITS:
-            raise _Bad(f"button word out of range: {tok[:20]!r}...", ("block", k, t))
-        try:
-            words.append(int(tok))
-        except ValueError:
-            raise _Bad(f"button word is not an integer: {tok[:20]!r}", ("block", k, t)) from None
-    return words
-
-
-def _limits(nbt: int, nct: int, k: int) -> None:
-    if nbt > MAX_BUTTONS:
-        raise _Bad(f"{nbt} buttons (more than {MAX_BUTTONS})", ("block", k, 2))
-    if nct > MAX_JOYSTICKS:
-        raise _Bad(f"{nct} joystick values (more than {MAX_JOYSTICKS})", ("block", k, 3))
-
-
-def _p_6df2(head, blocks):
-    ncal, n = _head(head, 2, ("number of calibrated Flysticks", "number of Flysticks"))
-    _at_most(n, MAX_RECORDS, "Flysticks", ("head", 1))
-    out = []
-    for i in range(n):
-        k = 4 * i
-        ident, nbt, nct = _flystick_head(blocks, k)
-        qu = _floats(blocks, k, 2)[1]
-        _limits(nbt, nct, k)
-        pos = _floats(blocks, k + 1, 3)
-        rot = _floats(blocks, k + 2, 9)
-        nw = (nbt + 31) // 32
-        toks = blocks[k + 3]
-        if len(toks) < nw + nct:
-            raise _Bad(f"block has {len(toks)} values, {nw + nct} needed ({nw} button words, "
-                       f"{nct} joystick values)", ("block", k + 3, len(toks)))
-        words = _words(blocks, k + 3, nw)
-        joys = _floats([toks[nw:]], 0, nct) if nct else ()
-        out.append(Flystick(ident, qu, pos, rot, _buttons(words, nbt), joys))
-    return {"flysticks_calibrated": ncal, "flysticks": tuple(out)}, 4 * n
-
-
-def _flystick_head(blocks, k):
-    """``[id qu nbt nct]`` -> (id, nbt, nct); the quality is read as a float separately."""
-    toks = blocks[k]
-    if len(toks) < 4:
-        raise _Bad(f"block has {len(toks)} values, 4 needed", ("block", k, len(toks)))
-    return (_int_at(toks[0], ("block", k, 0), "id"),
-            _int_at(toks[2], ("block", k, 2), "number of buttons"),
-            _int_at(toks[3], ("block", k, 3), "number of joystick values"))
-
-
-def _p_6dmt2(head, blocks):
-    ncal, n = _head(head, 2, ("number of calibrated tools", "number of tools"))
-    _at_most(n, MAX_RECORDS, "tools", ("head", 1))
-    out = []
-    for i in range(n):
-        k = 5 * i
-        toks = blocks[k]
-        if len(toks) < 4:
-            raise _Bad(f"block has {len(toks)} values, 4 needed", ("block", k, len(toks)))
-        ident = _int_at(toks[0], ("block", k, 0), "id")
-        nbt = _int_at(toks[2], ("block", k, 2), "number of buttons")
-        _limits(nbt, 0, k)
-        head_f = _floats([[toks[1], toks[3]]], 0, 2)
-        nw = (nbt + 31) // 32
-        if len(blocks[k + 3]) < nw:
-            raise _Bad(f"block has {len(blocks[k + 3])} values, {nw} button words needed",
-                       ("block", k + 3, len(blocks[k + 3])))
-        pos = _floats(blocks, k + 1, 3)
-        rot = _floats(blocks, k + 2, 9)
-        words = _words(blocks, k + 3, nw)
-        out.append(Tool(ident, head_f[0], head_f[1], pos, rot, _buttons(words, nbt),
-                        _floats(blocks, k + 4, 6)))
-    return {"tools_calibrated": ncal, "tools": tuple(out)}, 5 * n
-
-
-def _p_gl(head, blocks):
-    (n,) = _head(head, 1, ("number of hands",))
-    _at_most(n, MAX_RECORDS, "hands", ("head", 0))
-    out = []
-    k = 0
-    for _ in range(n):
-        toks = blocks[k]
-        if len(toks) < 4:
-            raise _Bad(f"block has {len(toks)} values, 4 needed", ("block", k, len(toks)))
-        ident = _int_at(toks[0], ("block", k, 0), "id")
-        right = _int_at(toks[2], ("block", k, 2), "left/right")
-        nf = _at_most(_int_at(toks[3], ("block", k, 3), "number of fingers"), MAX_FINGERS,
-                      "fingers", ("block", k, 3))
-        qu = _floats(blocks, k, 2)[1]
-        pos, rot = _floats(blocks, k + 1, 3), _floats(blocks, k + 2, 9)
-        k += 3
-        fingers = []
-        for _f in range(nf):
-            blocks[k + 2]  # IndexError -> "line ends early" before any work
-            v = _floats(blocks, k + 2, 6)
-            fingers.append(Finger(_floats(blocks, k, 3), _floats(blocks, k + 1, 9), *v))
-            k += 3
-        out.append(Hand(ident, qu, right, pos, rot, tuple(fingers)))
-    return {"hands": tuple(out)}, k
-
-
-def _p_6dj(head, blocks):
-    ncal, n = _head(head, 2, ("number of calibrated human models", "number of human models"))
-    _at_most(n, MAX_RECORDS, "human models", ("head", 1))
-    out = []
-    k = 0
-    for _ in range(n):
-        ident, nj = _ints(blocks, k, 2, ("id", "number of joints"))
-        _at_most(nj, MAX_JOINTS, "joints", ("block", k, 1))
-        k += 1
-        joints = []
-        for _j in range(nj):
-            blocks[k + 2]
-            jid, qu = _id_and_float(blocks, k, "joint id")
-            p = _floats(blocks, k + 1, 6)
-            joints.append(Joint(jid, qu, p[:3], p[3:], _floats(blocks, k + 2, 9)))
-            k += 3
-        out.append(Human(ident, tuple(joints)))
-    return {"humans_calibrated": ncal, "humans": tuple(out)}, k
-
-
-def _p_st(head, blocks):
-    (ngrp,) = _head(head, 1, ("number of status groups",))
-    _at_most(ngrp, MAX_STATUS_GROUPS, "status groups", ("head", 0))
-    general = messages = cameras = None
-    k = 0
-    for _ in range(ngrp):
-        toks = blocks[k]
-        gid = _int_at(toks[0], ("block", k, 0), "status group id") if toks else None
-        if gid == 0:
-            _ints(blocks, k, 2, ("group id", "number of values"))
-            general = tuple(_ints(blocks, k + 1, 3, ("cameras", "bodies", "markers")))
-            k += 2
-        elif gid == 1:
-            _ints(blocks, k, 2, ("group id", "number of values"))
-            messages = tuple(_ints(blocks, k + 1, 5, ("camera errors", "camera warnings",
-                                                      "other errors", "other warnings", "infos")))
-            k += 2
-        elif gid == 2:
-            _, ncam, _nv = _ints(blocks, k, 3, ("group id", "number of cameras", "number of values"))
-            _at_most(ncam, MAX_CAMERAS, "cameras", ("block", k, 1))
-            k += 1
-            cams = []
-            for _c in range(ncam):
-                cams.append(CameraStatus(*_ints(blocks, k, 4, ("camera id", "reflections",
-                                                               "reflections used", "max intensity"))))
-                k += 1
-            cameras = tuple(cams)
-        else:
-            # a future status type: its layout is unknown, so the rest of the line is skipped
-            return {"status": SystemStatus(general, messages, cameras)}, len(blocks)
-    return {"status": SystemStatus(general, messages, cameras)}, k
-
 
 _HANDLERS = {ident: _layout_handler(layout) for ident, layout in LAYOUTS.items()}
-_HANDLERS.update({"6df2": _p_6df2, "6dmt2": _p_6dmt2, "gl": _p_gl, "6dj": _p_6dj, "st": _p_st})
+_HANDLERS.update(_VARIABLE_HANDLERS)
 
 #: The identifiers :func:`parse` decodes.
 KNOWN_IDENTIFIERS = ("fr", "ts", "ts2", "6dcal", "6d", "6di", "3d", "6df2", "6df", "6dmt2", "6dmt",
