@@ -21,6 +21,7 @@ and one small loop per record.
 
 from __future__ import annotations
 
+from itertools import repeat
 from operator import itemgetter
 
 from .frame import Frame
@@ -57,12 +58,13 @@ def _getter(positions):
 
 class _Shape:
     """What a canonical skeleton fixes: ``lines`` = per line (piece of its identifier, pieces
-    of its header values, block sizes); ``empty`` = the pieces that must be empty."""
+    of its header values, block sizes, pieces of its record values); ``values`` = the pieces
+    that hold a value (all others must be empty)."""
 
-    __slots__ = ("lines", "empty", "idents", "plans")
+    __slots__ = ("lines", "values", "idents", "plans")
 
-    def __init__(self, lines, empty):
-        self.lines, self.empty = lines, empty
+    def __init__(self, lines, values):
+        self.lines, self.values = lines, values
         self.idents = _getter([line[0] for line in lines])
         self.plans: dict = {}
 
@@ -109,15 +111,14 @@ def _shape(sk: bytes):
         offset += len(ls)
     if not lines or v != len(values):
         return None
-    taken = set(values)
-    return _Shape(tuple(lines), [g for g in range(len(sk) + 1) if g not in taken])
+    return _Shape(tuple(lines), values)
 
 
 class _Plan:
     """How to read the pieces of one shape with given identifiers (see the module docstring)."""
 
     __slots__ = ("fixed", "want", "head_ints", "floats", "record_ints", "steps", "n_head",
-                 "n_floats")
+                 "n_floats", "n_values")
 
     def __init__(self, shape: _Shape, idents: tuple):
         fixed, want, head_ints, floats, record_ints = [], [], [], [], []
@@ -173,8 +174,12 @@ class _Plan:
             steps.append((_FIELDS.index(layout.field), layout.record, records))
         if len(set(idents)) != len(idents):
             raise LookupError
-        self.fixed = _getter(fixed + shape.empty)
-        self.want = tuple(want) + (b"",) * len(shape.empty)
+        # the identifiers and counts must be these; the gaps that must be empty are checked by
+        # counting: every value gap holds text (an empty one fails its conversion), so exactly
+        # ``n_values`` pieces may be non-empty
+        self.fixed = _getter(fixed)
+        self.want = tuple(want)
+        self.n_values = len(shape.values)
         self.head_ints, self.floats = _getter(head_ints), _getter(floats)
         self.record_ints = _getter(record_ints)
         # converted values: header ints, then floats, then record ints, in one tuple
@@ -191,16 +196,17 @@ class _Plan:
             else:
                 self.steps.append((index, kind, _getter([at(s) for s in slots])))
         for index, record, records in steps:
-            getters = []
+            # one getter for every field of every record of the line, in order; read() groups
+            # them by the record's number of fields
+            parts = []
             for fields, where in records:
-                parts = []
                 for f in fields:
                     if isinstance(f, tuple):  # float columns of one record are consecutive
                         parts.append(slice(at(where[f[0]]), at(where[f[1] - 1]) + 1))
                     else:
                         parts.append(at(where[f]))
-                getters.append(_getter(parts))
-            self.steps.append((index, record, tuple(getters)))
+            width = len(records[0][0]) if records else 0
+            self.steps.append((index, record, (_getter(parts), width, len(records))))
         self.n_head, self.n_floats = nh, nf
 
 
@@ -246,7 +252,8 @@ class FastPath:
             except LookupError:
                 plan = None
             shape.plans[idents] = plan
-        if plan is None or plan.fixed(pieces) != plan.want:
+        if plan is None or plan.fixed(pieces) != plan.want or \
+                len(pieces) - pieces.count(b"") != plan.n_values:
             return None
         values = _plain_ints(plan.head_ints(pieces))
         if values is None:
@@ -271,7 +278,11 @@ class FastPath:
             if kind is None:
                 out[index] = get(values)
             elif get.__class__ is tuple:
-                out[index] = tuple([_new(kind, g(values)) for g in get])
+                getter, width, n = get
+                fields = getter(values) if n else ()
+                if width == 1:
+                    fields = (fields,)
+                out[index] = tuple(map(_new, repeat(kind, n), zip(*[iter(fields)] * width)))
             else:
                 out[index] = _new(kind, get(values))
         return _new(Frame, out)
