@@ -36,6 +36,7 @@ from dataclasses import dataclass, replace
 from typing import Callable, NamedTuple
 
 from .dtrack import Frame, parse
+from .dtrack.fastpath import FastPath
 from .sources import SourceFilter, resolve_allowed_hosts
 
 DEFAULT_PORT = 5000
@@ -268,6 +269,7 @@ class Receiver:
         self.multicast_group, self.interface = multicast_group, interface
         self.max_size = max_size
         self._buffer = bytearray(max_size + 1)  # one buffer for every recvfrom_into
+        self._fast = FastPath()  # this stream's parser caches
         if isinstance(firewall_to, str):
             firewall_to = (firewall_to, FIREWALL_PORT)
         self.firewall_to, self.firewall_interval = firewall_to, firewall_interval
@@ -447,7 +449,7 @@ class Receiver:
         data, source, arrival = got[-1]
         if self.on_datagram is not None:
             self._call(self.on_datagram, data, arrival, source)
-        frame = parse(data)
+        frame = parse(data, self._fast)
         not_dtrack = bool(frame.errors) and frame.fr is None and frame == Frame(errors=frame.errors)
         with self._new:
             self._seq += 1

@@ -201,3 +201,17 @@ def test_every_finite_float_it_writes_reads_back():
         assert back.errors == (), (x, back.errors)
         assert back.tools[0].covariance_mm2[0] == float("%.3e" % x) if abs(x) < 1e308 else x
         assert back.markers[0].pos_mm[0] == float("%.3f" % x)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(allow_nan=False, allow_infinity=False))
+def test_any_finite_float_in_any_format_reads_back_finite(x):
+    rot = (x,) * 9
+    frame = Frame(fr=1, ts=abs(x), markers=(Marker(1, x, (x, x, x)),),
+                  bodies=(Body(0, x, (x, x, x), (x, x, x), rot),),
+                  tools_calibrated=1, tools=(Tool(0, x, x, (x, x, x), rot, (True,), (x,) * 6),),
+                  flysticks_calibrated=1, flysticks=(Flystick(0, x, (x, x, x), rot, (False,), (x,)),))
+    back = parse(encode(frame))
+    assert back.errors == (), back.errors
+    for value in back.tools[0].covariance_mm2 + back.bodies[0].euler_deg + back.markers[0].pos_mm:
+        assert math.isfinite(value)
