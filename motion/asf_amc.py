@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import MotionFormatError
+from .limits import BYTES_PER_JOINT_FRAME, MAX_HIERARCHY_DEPTH, check_motion_size, memory_bound
 from .model import Motion, Skeleton
 from .rotations import euler_to_matrix
 
@@ -44,6 +45,9 @@ INCH_M = 0.0254
 _NAME_FPS = re.compile(r"_\d+_(\d+)\.amc$", re.IGNORECASE)
 _COMMON_RATES = {24, 25, 30, 48, 50, 60, 100, 120, 200, 240, 250, 480, 500}
 _MAX_FRAME_DIGITS = 12  # keeps frame numbers within int64
+# ":units length L" means 1/L inch per unit; beyond these the metre scale over- or underflows.
+MIN_LENGTH_UNIT = 1e-6
+MAX_LENGTH_UNIT = 1e6
 
 _ROTATION_DOFS = {"rx": "Xrotation", "ry": "Yrotation", "rz": "Zrotation"}
 _POSITION_DOFS = {"tx": "Xposition", "ty": "Yposition", "tz": "Zposition"}
@@ -200,6 +204,9 @@ def _read_units(asf: _Asf, number: int, tokens: list[str]) -> None:
         (value,) = _parse_floats(tokens[1:], 1, "units length", asf.file, number)
         if value <= 0:
             raise MotionFormatError(f"units length must be positive, got {value:g}", asf.file, number)
+        if not MIN_LENGTH_UNIT <= value <= MAX_LENGTH_UNIT:
+            raise MotionFormatError(f"units length {value:g} is outside {MIN_LENGTH_UNIT:g}..{MAX_LENGTH_UNIT:g} "
+                                    f"(1/length inch per unit; CMU writes 0.45)", asf.file, number)
         asf.length_unit = value
     elif key == "angle":
         unit = tokens[1].lower() if len(tokens) == 2 else ""
@@ -453,6 +460,12 @@ def _build_skeleton(asf: _Asf, name: str) -> AsfSkeleton:
 
     order = _depth_first(children)
     reached = {bone_name for bone_name, _ in order}
+    depth = {"root": 0}
+    for bone_name, parent in order[1:]:
+        depth[bone_name] = depth[parent] + 1
+        if depth[bone_name] + (not children[bone_name]) > MAX_HIERARCHY_DEPTH:  # + its End Site
+            raise MotionFormatError(f"bones nested more than {MAX_HIERARCHY_DEPTH} deep in :hierarchy",
+                                    asf.file, by_name[bone_name].name_line)
     for bone in asf.bones:
         if bone.name not in reached:  # its parent chain loops instead of reaching root
             raise MotionFormatError(f"bone {bone.name!r} is not connected to root (cycle in :hierarchy)",
@@ -521,6 +534,28 @@ def _amc_slots(skeleton: AsfSkeleton) -> tuple[dict[bytes, _Slot], int]:
     return slots, column
 
 
+@dataclass(frozen=True)
+class _SizeLimit:
+    """The memory bound of one AMC read (:mod:`vrfighter.motion.limits`): joints and value
+    columns per frame, the input's size in bytes, where to point an error."""
+
+    n_joints: int
+    n_columns: int
+    input_bytes: int
+    file: str
+    line: int
+
+    def max_frames(self) -> int:
+        """The most frames the bound allows."""
+        per_frame = self.n_joints * BYTES_PER_JOINT_FRAME + 8 * self.n_columns
+        return memory_bound(self.input_bytes) // max(1, per_frame)
+
+    def check(self, n_frames: int, line: int | None = None) -> None:
+        """Raise :class:`MotionFormatError` when ``n_frames`` frames exceed the bound."""
+        check_motion_size(n_frames, self.n_joints, self.n_columns, self.input_bytes, self.file,
+                          line or self.line)
+
+
 def _split_amc_header(data: bytes) -> tuple[str | None, int, bytes]:
     """Read the AMC header (``#`` comments and ``:`` keywords).
 
@@ -546,13 +581,16 @@ def _split_amc_header(data: bytes) -> tuple[str | None, int, bytes]:
     return unit, number, data[start:]
 
 
-def _frame_values_fast(block: bytes, slots: dict[bytes, _Slot], n_columns: int):
+def _frame_values_fast(block: bytes, slots: dict[bytes, _Slot], n_columns: int, *,
+                       limit: "_SizeLimit | None" = None):
     """Vectorised reading of a frame block in which every frame has the same layout.
 
     Takes the frame block (LF line ends, no header) and the bone slots; returns
     ``(frame numbers (F,), values (F, n_columns))`` in file units, or None when the block is not
     perfectly regular (blank or comment lines, bones missing or reordered in some frame, bad
-    numbers...) so that :func:`_frame_values_exact` must read it and find the fault.
+    numbers...) so that :func:`_frame_values_exact` must read it and find the fault. With
+    ``limit``, a frame count beyond the memory bound raises :class:`MotionFormatError` before the
+    table is allocated.
     """
     block = block.rstrip()
     if not block or b"#" in block:
@@ -577,6 +615,8 @@ def _frame_values_fast(block: bytes, slots: dict[bytes, _Slot], n_columns: int):
     numbers = np.array(list(map(int, frame_tokens)), dtype=np.int64)
     if not np.array_equal(numbers, numbers[0] + np.arange(n_frames)):
         return None
+    if limit is not None:
+        limit.check(n_frames)
     source, target = _frame_columns(tokens, counts[:period], line_starts[:period], stride, n_frames, slots)
     if source is None:
         return None
@@ -633,7 +673,8 @@ def _frame_columns(tokens, counts, line_starts, stride, n_frames, slots):
 
 
 def _frame_values_exact(block: bytes, first_line: int, slots: dict[bytes, _Slot], n_columns: int,
-                        file: str) -> tuple[np.ndarray, np.ndarray]:
+                        file: str, *, limit: "_SizeLimit | None" = None,
+                        notes: list[str] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Line-by-line reading of a frame block; the reference for what an AMC may contain.
 
     A frame is a line holding only its number (consecutive, ASCII digits) followed by bone lines
@@ -641,11 +682,22 @@ def _frame_values_exact(block: bytes, first_line: int, slots: dict[bytes, _Slot]
     lines and ``#`` comments are skipped. Returns ``(frame numbers (F,), values (F, n_columns))``;
     raises :class:`MotionFormatError` at the first offending line (``first_line`` is the 1-based
     number of the block's first line).
+
+    A cut file is told apart from a sparse one at its end: a last frame that lists fewer bones
+    than the frame before it, or whose last line is malformed in a block that does not end with a
+    line break, is dropped and said so in ``notes`` (with its line). With ``limit``, a frame count
+    beyond the memory bound raises :class:`MotionFormatError`.
     """
     numbers: list[int] = []
     rows: list[np.ndarray] = []
     row = None
     listed: set[bytes] = set()
+    previous_listed: set[bytes] | None = None
+    frame_line = 0
+    stripped = block.rstrip()
+    last_line = first_line + stripped.count(b"\n")  # the last line holding anything
+    cut_mid_line = bool(stripped) and not block.endswith(b"\n")
+    max_frames = limit.max_frames() if limit is not None else None
     for number, line in enumerate(block.split(b"\n"), start=first_line):
         tokens = line.split(b"#", 1)[0].split()
         if not tokens:
@@ -657,35 +709,74 @@ def _frame_values_exact(block: bytes, first_line: int, slots: dict[bytes, _Slot]
             frame = int(head)
             if numbers and frame != numbers[-1] + 1:
                 raise MotionFormatError(f"frame {frame} follows frame {numbers[-1]}", file, number)
+            if max_frames is not None and len(numbers) >= max_frames:
+                limit.check(_count_frame_lines(block), number)
             numbers.append(frame)
             row = np.zeros(n_columns)
             rows.append(row)
-            listed = set()
+            previous_listed, listed = (listed if len(rows) > 1 else None), set()
+            frame_line = number
             continue
-        slot = slots.get(head)
-        text = head.decode("latin-1")
-        if slot is None:
-            if _looks_numeric(head):
-                what = ("a frame number must be a whole number on its own line" if len(tokens) == 1
-                        else "expected a bone name or a frame number on its own line")
-                raise MotionFormatError(f"{what}, found {line.strip().decode('latin-1')!r}", file, number)
-            if len(tokens) == 1:
-                raise MotionFormatError(f"{text!r} is neither a frame number nor a known bone", file, number)
-            raise MotionFormatError(f"unknown bone {text!r}", file, number)
-        if row is None:
-            raise MotionFormatError(f"bone line {text!r} before the first frame number", file, number)
-        if head in listed:
-            raise MotionFormatError(f"bone {text!r} appears twice in frame {numbers[-1]}", file, number)
-        listed.add(head)
-        if len(tokens) - 1 != slot.count:
-            raise MotionFormatError(f"bone {text!r} has {slot.count} dof(s) but {len(tokens) - 1} value(s)",
-                                    file, number)
-        for k, token in enumerate(tokens[1:]):
-            row[slot.start + k] = _parse_float(token.decode("latin-1"), f"bone {text} value {k + 1}",
-                                               file, number)
+        if number == last_line and cut_mid_line and row is not None:
+            try:
+                _bone_line(tokens, slots, row, listed, numbers, line, file, number)
+            except MotionFormatError as err:
+                _drop_cut_frame(numbers, rows, notes, file, frame_line,
+                                f"its last line {number} is cut short ({err.reason})")
+                break
+            continue
+        _bone_line(tokens, slots, row, listed, numbers, line, file, number)
+    else:
+        if previous_listed is not None and listed < previous_listed:
+            _drop_cut_frame(numbers, rows, notes, file, frame_line,
+                            f"it lists {len(listed)} of the {len(previous_listed)} bones of the frame "
+                            f"before it (file cut at line {last_line}?)")
     if not rows:
         raise MotionFormatError("no frames", file)
     return np.array(numbers, dtype=np.int64), np.array(rows).reshape(len(rows), n_columns)
+
+
+def _drop_cut_frame(numbers: list[int], rows: list, notes: list[str] | None, file: str,
+                    frame_line: int, why: str) -> None:
+    """Remove the last frame of a cut file, noting it (an only frame cut short is an error)."""
+    if len(rows) == 1:
+        raise MotionFormatError(f"the only frame is incomplete: {why}", file, frame_line)
+    frame = numbers.pop()
+    rows.pop()
+    if notes is not None:
+        notes.append(f"{file}:{frame_line}: last frame {frame} dropped, the file looks truncated: {why}")
+
+
+def _count_frame_lines(block: bytes) -> int:
+    """Number of lines of a frame block holding only a frame number."""
+    return sum(1 for _ in re.finditer(rb"(?m)^[ \t]*\d+[ \t]*$", block))
+
+
+def _bone_line(tokens: list[bytes], slots: dict[bytes, _Slot], row, listed: set[bytes], numbers: list[int],
+               line: bytes, file: str, number: int) -> None:
+    """Read one bone line ``name v1 ... vn`` into ``row`` (the current frame), or raise at ``number``."""
+    head = tokens[0]
+    slot = slots.get(head)
+    text = head.decode("latin-1")
+    if slot is None:
+        if _looks_numeric(head):
+            what = ("a frame number must be a whole number on its own line" if len(tokens) == 1
+                    else "expected a bone name or a frame number on its own line")
+            raise MotionFormatError(f"{what}, found {line.strip().decode('latin-1')!r}", file, number)
+        if len(tokens) == 1:
+            raise MotionFormatError(f"{text!r} is neither a frame number nor a known bone", file, number)
+        raise MotionFormatError(f"unknown bone {text!r}", file, number)
+    if row is None:
+        raise MotionFormatError(f"bone line {text!r} before the first frame number", file, number)
+    if head in listed:
+        raise MotionFormatError(f"bone {text!r} appears twice in frame {numbers[-1]}", file, number)
+    listed.add(head)
+    if len(tokens) - 1 != slot.count:
+        raise MotionFormatError(f"bone {text!r} has {slot.count} dof(s) but {len(tokens) - 1} value(s)",
+                                file, number)
+    for k, token in enumerate(tokens[1:]):
+        row[slot.start + k] = _parse_float(token.decode("latin-1"), f"bone {text} value {k + 1}",
+                                           file, number)
 
 
 def _looks_numeric(token: bytes) -> bool:
@@ -778,12 +869,14 @@ def parse_amc(text: str | bytes, skeleton: AsfSkeleton, name: str = "<text>", *,
     data = _normalise_newlines(_as_bytes(text))
     unit, first_line, block = _split_amc_header(data)
     slots, n_columns = _amc_slots(skeleton)
-    fast = _frame_values_fast(block, slots, n_columns)
+    limit = _SizeLimit(skeleton.n_joints, n_columns, len(data), name, first_line)
+    notes: list[str] = []
+    fast = _frame_values_fast(block, slots, n_columns, limit=limit)
     numbers, values = fast if fast is not None else _frame_values_exact(block, first_line, slots,
-                                                                        n_columns, name)
+                                                                        n_columns, name, limit=limit,
+                                                                        notes=notes)
     unit = unit or skeleton.angle_unit
     rotations, translations = local_transforms(skeleton, values, math.pi / 180.0 if unit == "deg" else 1.0)
-    notes = []
     if fps is None:
         fps = fps_from_name(name)
         notes.append(f"fps {fps:g} from the file name" if fps

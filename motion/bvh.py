@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import MotionFormatError
+from .limits import MAX_HIERARCHY_DEPTH, check_motion_size
 from .model import POSITION_CHANNELS, Motion, Skeleton
 from .rotations import euler_to_matrix, matrix_to_euler
 
@@ -46,29 +47,36 @@ def decode_text(raw: bytes) -> str:
         return raw.decode("latin-1")
 
 
-@dataclass
+@dataclass(slots=True)
 class _Token:
     text: str
     line: int
 
 
-def _header_tokens(lines: list[str], stop: int) -> list[list[_Token]]:
-    """Split header lines ``[0, stop)`` into tokens, keeping braces as their own tokens."""
-    out = []
+def _header_tokens(lines: list[str], stop: int) -> tuple[list[str], list[int]]:
+    """Split header lines ``[0, stop)`` into tokens, keeping braces as their own tokens.
+
+    Returns the token texts and their 1-based line numbers as two flat lists; repeated words
+    (``JOINT``, ``OFFSET``, ``{``...) share one string, so a header of many small joints costs a
+    few list slots per token rather than an object each (the memory bound of the readers).
+    """
+    texts: list[str] = []
+    numbers: list[int] = []
+    shared: dict[str, str] = {}
     for number, line in enumerate(lines[:stop], start=1):
         parts = line.replace("{", " { ").replace("}", " } ").split()
         if parts:
-            out.append([_Token(p, number) for p in parts])
-    return out
+            texts.extend(shared.setdefault(p, p) for p in parts)
+            numbers.extend([number] * len(parts))
+    return texts, numbers
 
 
 class _HeaderParser:
     """Recursive-descent parser of the HIERARCHY section, line-token based."""
 
-    def __init__(self, token_lines: list[list[_Token]], file: str):
+    def __init__(self, tokens: tuple[list[str], list[int]], file: str):
         self.file = file
-        # flatten, but remember where each line starts so that names can take the rest of a line
-        self.tokens: list[_Token] = [t for line in token_lines for t in line]
+        self.texts, self.lines = tokens
         self.pos = 0
         self.names: list[str] = []
         self.parents: list[int] = []
@@ -79,11 +87,14 @@ class _HeaderParser:
 
     def error(self, message: str, token: _Token | None = None) -> MotionFormatError:
         if token is None:
-            token = self.tokens[self.pos] if self.pos < len(self.tokens) else (self.tokens[-1] if self.tokens else None)
-        return MotionFormatError(message, self.file, token.line if token else None)
+            at = min(self.pos, len(self.lines) - 1)
+            return MotionFormatError(message, self.file, self.lines[at] if at >= 0 else None)
+        return MotionFormatError(message, self.file, token.line)
 
     def peek(self) -> _Token | None:
-        return self.tokens[self.pos] if self.pos < len(self.tokens) else None
+        if self.pos < len(self.texts):
+            return _Token(self.texts[self.pos], self.lines[self.pos])
+        return None
 
     def take(self, what: str) -> _Token:
         tok = self.peek()
@@ -123,17 +134,19 @@ class _HeaderParser:
         tok = self.take("ROOT")
         if tok.text.lower() != "root":
             raise self.error(f"expected ROOT, found {tok.text!r}", tok)
-        self.joint(tok, parent=-1)
+        self.joint(tok, parent=-1, depth=0)
         nxt = self.peek()
         if nxt is not None:
             if nxt.text.lower() == "root":
                 raise self.error("a second ROOT: files with several hierarchies are not supported", nxt)
             raise self.error(f"unexpected {nxt.text!r} after the hierarchy (expected MOTION)", nxt)
 
-    def joint(self, keyword: _Token, parent: int) -> None:
-        self.add_joint(self.rest_of_line(keyword), parent, end_site=False, line=keyword)
+    def joint(self, keyword: _Token, parent: int, depth: int) -> None:
+        self.add_joint(self.rest_of_line(keyword), parent, end_site=False, line=keyword, depth=depth)
 
-    def add_joint(self, name: str, parent: int, end_site: bool, line: _Token) -> None:
+    def add_joint(self, name: str, parent: int, end_site: bool, line: _Token, depth: int) -> None:
+        if depth > MAX_HIERARCHY_DEPTH:
+            raise self.error(f"joints nested more than {MAX_HIERARCHY_DEPTH} deep", line)
         index = len(self.names)
         self.names.append(name)
         self.parents.append(parent)
@@ -158,15 +171,16 @@ class _HeaderParser:
             elif word in ("joint", "root"):
                 if word == "root":
                     raise self.error("ROOT inside a joint: files with several hierarchies are not supported", tok)
-                self.joint(tok, parent=index)
+                self.joint(tok, parent=index, depth=depth + 1)
             elif word == "end":
                 nxt = self.peek()
                 if nxt is not None and nxt.line == tok.line and nxt.text.lower() == "site":
                     self.pos += 1
-                    self.add_joint(f"{self.names[index]}_end", index, end_site=True, line=tok)
+                    self.add_joint(f"{self.names[index]}_end", index, end_site=True, line=tok,
+                                  depth=depth + 1)
                 else:
                     # "End" without "Site": a joint called End (an end site if it has no channels)
-                    self.add_joint(tok.text, index, end_site=True, line=tok)
+                    self.add_joint(tok.text, index, end_site=True, line=tok, depth=depth + 1)
             else:
                 raise self.error(f"unexpected {tok.text!r} in joint {self.names[index]!r}", tok)
         if not seen_offset:
@@ -217,6 +231,10 @@ def _find_motion_line(lines: list[str]) -> int:
     return -1
 
 
+MIN_FRAME_TIME = 1e-6  # seconds: a million frames per second
+MAX_FRAME_TIME = 3600.0  # seconds: one frame an hour
+MAX_FRAMES = 2**40  # a declared count beyond this cannot be a capture (it is only compared with the rows)
+
 _FRAMES = re.compile(r"^\s*frames\s*:?\s*(\S+)\s*$", re.IGNORECASE)
 _FRAME_TIME = re.compile(r"^\s*frame\s*time\s*:?\s*(\S+)\s*$", re.IGNORECASE)
 
@@ -229,12 +247,7 @@ def _parse_motion_header(lines: list[str], motion_line: int, file: str) -> tuple
     m = _FRAMES.match(lines[i]) if i < len(lines) else None
     if not m:
         raise MotionFormatError("expected 'Frames: <count>' after MOTION", file, min(i, len(lines) - 1) + 1)
-    try:
-        frames = int(float(m.group(1)))
-    except ValueError:
-        raise MotionFormatError(f"bad frame count {m.group(1)!r}", file, i + 1) from None
-    if frames < 0:
-        raise MotionFormatError(f"negative frame count {frames}", file, i + 1)
+    frames = _frame_count(m.group(1), file, i + 1)
     i += 1
     while i < len(lines) and not lines[i].strip():
         i += 1
@@ -247,7 +260,30 @@ def _parse_motion_header(lines: list[str], motion_line: int, file: str) -> tuple
         raise MotionFormatError(f"bad frame time {m.group(1)!r}", file, i + 1) from None
     if not (math.isfinite(frame_time) and frame_time > 0):
         raise MotionFormatError(f"frame time must be positive, found {m.group(1)!r}", file, i + 1)
+    if not MIN_FRAME_TIME <= frame_time <= MAX_FRAME_TIME:
+        raise MotionFormatError(f"frame time {m.group(1)} s is outside {MIN_FRAME_TIME:g}..{MAX_FRAME_TIME:g} s "
+                                f"(a rate of {1 / MAX_FRAME_TIME:g} to {1 / MIN_FRAME_TIME:g} frames per second)",
+                                file, i + 1)
     return frames, frame_time, i + 1
+
+
+def _frame_count(token: str, file: str, line: int) -> int:
+    """The ``Frames:`` count: a whole number ``0..MAX_FRAMES`` (``120`` or ``120.0``)."""
+    try:
+        count = int(token)
+    except ValueError:
+        try:
+            value = float(token)
+        except ValueError:
+            raise MotionFormatError(f"bad frame count {token!r}", file, line) from None
+        if not (math.isfinite(value) and value == int(value)):
+            raise MotionFormatError(f"frame count {token!r} is not a whole number", file, line)
+        count = int(value)
+    if count < 0:
+        raise MotionFormatError(f"negative frame count {count}", file, line)
+    if count > MAX_FRAMES:
+        raise MotionFormatError(f"frame count {token} is out of range (at most {MAX_FRAMES})", file, line)
+    return count
 
 
 def _frame_rows_slow(lines: list[str], first: int, n_channels: int, file: str) -> np.ndarray:
@@ -338,6 +374,8 @@ class BvhTable:
     values: np.ndarray  # (F, C) channel values in file order: file units, degrees
     frame_time: float  # seconds, as written
     notes: list[str]
+    motion_line: int | None = None  # 1-based line of MOTION
+    text_size: int = 0  # characters of the text read (for the memory bound)
 
 
 def parse_bvh_table(text: str, name: str = "<text>") -> BvhTable:
@@ -350,7 +388,7 @@ def parse_bvh_table(text: str, name: str = "<text>") -> BvhTable:
     if motion_line < 0:
         raise MotionFormatError("no MOTION section", name, max(len(lines), 1))
     header = _HeaderParser(_header_tokens(lines, motion_line), name)
-    if not header.tokens:
+    if not header.texts:
         raise MotionFormatError("no HIERARCHY before MOTION", name, motion_line + 1)
     header.parse()
     frames_declared, frame_time, data_start = _parse_motion_header(lines, motion_line, name)
@@ -361,7 +399,7 @@ def parse_bvh_table(text: str, name: str = "<text>") -> BvhTable:
     if values.shape[0] != frames_declared:
         notes.append(f"header says Frames: {frames_declared} but {values.shape[0]} data rows follow; "
                      f"using {values.shape[0]}")
-    return BvhTable(skeleton, values, frame_time, notes)
+    return BvhTable(skeleton, values, frame_time, notes, motion_line + 1, len(text))
 
 
 def fps_from_frame_time(frame_time: float) -> float:
@@ -378,10 +416,13 @@ def parse_bvh(text: str, name: str = "<text>", *, scale_to_m: float | None = Non
 
     ``name`` is used in messages. ``scale_to_m`` (metres per file unit) and ``units`` override
     the size-based unit detection of :func:`detect_scale`. Raises :class:`MotionFormatError` on
-    anything malformed.
+    anything malformed, and on a motion that would need more memory than
+    :func:`vrfighter.motion.limits.memory_bound` allows for the text's size.
     """
     table = parse_bvh_table(text, name)
     skeleton = table.skeleton
+    check_motion_size(table.values.shape[0], skeleton.n_joints, table.values.shape[1], table.text_size,
+                      name, table.motion_line)
     if scale_to_m is None:
         unit, scale = detect_scale(skeleton)
         skeleton = skeleton.with_scale(scale, units or f"{unit} (detected)")
