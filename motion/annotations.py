@@ -291,6 +291,8 @@ def read_sidecar(path: str | os.PathLike, take: str, fps: float, *,
         raise AnnotationError(f"not valid TOML: {exc}", file) from exc
     except UnicodeDecodeError as exc:
         raise AnnotationError(f"not UTF-8 text: {exc}", file) from exc
+    except RecursionError:  # tomllib recurses into nested arrays and inline tables
+        raise AnnotationError("not valid TOML: arrays or tables nested too deep", file) from None
 
     for key in data:
         if key not in _TOP_KEYS:

@@ -401,6 +401,10 @@ def load_body_map_override(path: str | os.PathLike, skeleton: Skeleton | None = 
         raise BodyMapOverrideError(f"cannot read file: {exc.strerror or exc}", file) from None
     except tomllib.TOMLDecodeError as exc:
         raise BodyMapOverrideError(f"not valid TOML: {exc}", file) from None
+    except UnicodeDecodeError as exc:
+        raise BodyMapOverrideError(f"not UTF-8 text (byte {exc.start}): save the file as UTF-8", file) from None
+    except RecursionError:  # tomllib recurses into nested arrays and inline tables
+        raise BodyMapOverrideError("not valid TOML: arrays or tables nested too deep", file) from None
     table = data.get("body_map")
     if not isinstance(table, dict):
         raise BodyMapOverrideError("no [body_map] table (expected: [body_map] then "

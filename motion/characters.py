@@ -428,6 +428,10 @@ def load_characters(path: str | os.PathLike) -> dict[str, Character]:
         raise CharacterError(f"cannot read file: {exc.strerror or exc}", file) from None
     except tomllib.TOMLDecodeError as exc:
         raise CharacterError(f"not valid TOML: {exc}", file) from None
+    except UnicodeDecodeError as exc:
+        raise CharacterError(f"not UTF-8 text (byte {exc.start}): save the file as UTF-8", file) from None
+    except RecursionError:  # tomllib recurses into nested arrays and inline tables
+        raise CharacterError("not valid TOML: arrays or tables nested too deep", file) from None
     return parse_characters(data, file)
 
 
