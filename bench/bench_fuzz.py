@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import random
+import re
 import tempfile
 import time
 import tracemalloc
@@ -140,7 +141,7 @@ PIECES = (b"1e400", b"-1e400", b"1e-310", b"5e-324", b"-1", b"0", b"nan", b"inf"
 """Pieces a mutation inserts or writes over: huge and tiny numbers, broken UTF-8, the readers'
 keywords and brackets."""
 
-MUTATIONS = ("truncate", "flip", "insert", "overwrite", "delete", "repeat", "nest", "number")
+MUTATIONS = ("truncate", "flip", "insert", "overwrite", "delete", "repeat", "nest", "number", "amplify")
 
 
 def _nest(data: bytes, rng: random.Random) -> bytes:
@@ -158,6 +159,20 @@ def _nest(data: bytes, rng: random.Random) -> bytes:
     else:
         piece = b"[" * depth + b"1" + b"]" * depth
     return data[:at] + piece + data[at:]
+
+
+def _amplify(data: bytes, rng: random.Random) -> bytes:
+    """A small file that declares a big motion: many channel-less BVH joints over many rows, or
+    many AMC frames that carry no values (the memory bound's cases)."""
+    k = rng.choice((100, 1000))
+    brace = data.find(b"{")
+    if b"MOTION" in data and brace >= 0:
+        data = data[:brace + 1] + b"\nJOINT e\n{\nOFFSET 0 0 0\n}" * k + data[brace + 1:]
+        last = data.rstrip().rsplit(b"\n", 1)[-1]
+        return data + (last + b"\n") * rng.choice((10, 1000, 2000))
+    numbers = re.findall(rb"(?m)^\s*(\d+)\s*$", data)
+    first = int(numbers[-1]) + 1 if numbers and len(numbers[-1]) < 12 else 1
+    return data.rstrip() + b"\n" + b"".join(b"%d\n" % i for i in range(first, first + 10 * k))
 
 
 def mutate(data: bytes, rng: random.Random, n: int) -> bytes:
@@ -182,6 +197,8 @@ def mutate(data: bytes, rng: random.Random, n: int) -> bytes:
             data = data[:stop] + data[at:stop] * rng.choice((2, 10, 100)) + data[stop:]
         elif kind == "nest":
             data = _nest(data, rng)
+        elif kind == "amplify":
+            data = _amplify(data, rng)
         elif kind == "number":  # a header value made huge, tiny, negative or not a number
             for key in (b"Frames:", b"Frame Time:", b"length", b"fps =", b"height_m =", b"hit_frame ="):
                 i = data.find(key)
@@ -289,7 +306,8 @@ def _campaign(seconds: float, seed: int, data_dir: Path | None) -> dict:
             cases += 1
             by_target[target.name] += 1
             if problem is not None:
-                key = (target.name, problem.split(":", 1)[0])  # exception type, or the memory bound
+                kind = "memory" if problem.startswith("peak memory") else problem.split(":", 1)[0]
+                key = (target.name, kind)  # the exception type, or the memory bound
                 failures.setdefault(key, {"target": target.name, "problem": problem, "input": repr(data[:200])})
     elapsed = time.perf_counter() - start
     return {"cases": cases, "seconds": elapsed, "cases_per_s": cases / elapsed if elapsed else 0.0,
