@@ -7,7 +7,9 @@ Public API (stable; the database builds on it):
   directory is given, else beside the take file, ``<take_path>.strikes.toml``.
 - :func:`find_sidecar` ``(take, *, take_path=None, annotation_dir=None) -> Path | None``: the
   sidecar that applies to a take: the annotation directory's one first, then the one beside the
-  take file; None when there is neither.
+  take file; None when there is neither. A file there that looks meant for the take but is
+  misnamed (``13_17.strikes.toml`` for ``13_17.bvh``, ``13_17.bvh.strike.toml``, another case)
+  is not used, and an :class:`AnnotationWarning` names it and the expected name.
 - :func:`write_sidecar` ``(path, strikes, fps, *, take=None, mode="replace")``: write strikes
   (e.g. the automatic result) as a starting sidecar; parent folders are created, the write is
   atomic.
@@ -29,7 +31,9 @@ annotation directory of the user's choice that mirrors the data directory:
 ``<annotation_dir>/cmu-mocap/bvh/135_04.bvh.strikes.toml`` for the take
 ``cmu-mocap/bvh/135_04.bvh``. A sidecar beside the take (``135_04.bvh.strikes.toml``) is used when
 the annotation directory has none. The take's extension stays in the name because the same
-capture may exist as ``.bvh`` and ``.amc`` with different skeletons and frame counts.
+capture may exist as ``.bvh`` and ``.amc`` with different skeletons and frame counts; so a
+``135_04.strikes.toml`` cannot be told to belong to one of them and is not used, with a warning
+(:class:`AnnotationWarning`) that gives the name it should have.
 
 The file
 --------
@@ -71,6 +75,7 @@ import difflib
 import math
 import os
 import tomllib
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path, PurePosixPath
 from typing import Iterable
@@ -89,6 +94,10 @@ DEFAULT_HALF_WINDOW = 0.5  # seconds either side of the hit when an entry gives 
 _TOP_KEYS = ("format", "take", "fps", "mode", "strike")
 _STRIKE_KEYS = ("kind", "hit_time", "hit_frame", "start", "start_time", "stop", "stop_time",
                 "remove", "note")
+
+
+class AnnotationWarning(UserWarning):
+    """A file that looks like a take's sidecar but is not used: its name is not the expected one."""
 
 
 class AnnotationError(ValueError):
@@ -157,7 +166,39 @@ def find_sidecar(take: str, *, take_path: str | os.PathLike | None = None,
         candidates.append(sidecar_path(take, annotation_dir=annotation_dir))
     if take_path is not None:
         candidates.append(sidecar_path(take, take_path=take_path))
-    return next((c for c in candidates if c.is_file()), None)
+    found = next((c for c in candidates if c.is_file()), None)
+    for expected in candidates:
+        for other in misnamed_sidecars(expected):
+            used = f"the take's sidecar is {found}" if found is not None else "no sidecar is used"
+            warnings.warn(AnnotationWarning(
+                f"{other}: not read as the strike sidecar of take {take!r} ({used}); name it "
+                f"{expected.name!r} (the take's file name + {SIDECAR_SUFFIX!r}) to use it"), stacklevel=2)
+    return found
+
+
+_TAKE_EXTENSIONS = (".bvh", ".amc")
+
+
+def misnamed_sidecars(expected: Path) -> list[Path]:
+    """Files beside ``expected`` (a take's sidecar path, ``<take file name>.strikes.toml``) whose
+    names look meant for the same take but are not ``expected``'s: the take's stem, then
+    anything with ``strike`` in it, ending ``.toml`` in any case. The exact sidecar of a sibling
+    take of another format (``13_17.amc.strikes.toml`` beside ``13_17.bvh``'s) is not one."""
+    take_name = expected.name[:-len(SIDECAR_SUFFIX)]
+    stem, ext = os.path.splitext(take_name)
+    siblings = {stem + e + SIDECAR_SUFFIX for e in _TAKE_EXTENSIONS if e != ext.lower()}
+    prefix = stem.lower() + "."
+    try:
+        entries = list(os.scandir(expected.parent))
+    except OSError:
+        return []
+    out = []
+    for entry in entries:
+        name, low = entry.name, entry.name.lower()
+        if (name != expected.name and name not in siblings and low.startswith(prefix)
+                and low.endswith(".toml") and "strike" in low[len(prefix):] and entry.is_file()):
+            out.append(Path(entry.path))
+    return sorted(out)
 
 
 # ----------------------------------------------------------------------------- writing

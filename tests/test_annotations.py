@@ -330,3 +330,42 @@ def test_strikes_is_wired_into_the_command_line(mocap_dir):
                            str(mocap_dir / BANDAI_PUNCH), "--json"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert [s["kind"] for s in json.loads(proc.stdout)["strikes"]] == ["left_punch"] * 5
+
+
+# ----------------------------------------------------------------------------- misnamed sidecars (issue 17)
+
+@pytest.mark.parametrize("name", ["13_17.strikes.toml", "13_17.bvh.strike.toml", "13_17.BVH.strikes.toml",
+                                  "13_17.bvh.Strikes.TOML"])
+def test_misnamed_sidecar_is_not_ignored_without_a_word(tmp_path, name):
+    from vrfighter.motion.annotations import AnnotationWarning
+
+    take_file = tmp_path / "13_17.bvh"
+    take_file.write_text("")
+    (tmp_path / name).write_text("format = 1\n")
+    with pytest.warns(AnnotationWarning) as record:
+        assert find_sidecar("cmu-mocap/bvh/13_17.bvh", take_path=take_file) is None
+    message = str(record[0].message)
+    assert str(tmp_path / name) in message and "'13_17.bvh.strikes.toml'" in message
+
+
+def test_misnamed_sidecar_in_the_annotation_dir_is_named_too(tmp_path):
+    from vrfighter.motion.annotations import AnnotationWarning
+
+    notes = tmp_path / "notes"
+    (notes / "cmu-mocap" / "bvh").mkdir(parents=True)
+    (notes / "cmu-mocap" / "bvh" / "13_17.strikes.toml").write_text("format = 1\n")
+    with pytest.warns(AnnotationWarning, match="13_17.bvh.strikes.toml"):
+        find_sidecar("cmu-mocap/bvh/13_17.bvh", annotation_dir=notes)
+
+
+def test_right_names_and_other_takes_sidecars_give_no_warning(tmp_path):
+    import warnings as _warnings
+
+    take_file = tmp_path / "13_17.bvh"
+    take_file.write_text("")
+    for name in ("13_17.bvh.strikes.toml", "13_17.amc.strikes.toml", "13_18.bvh.strikes.toml",
+                 "13_170.bvh.strikes.toml", "13_17.bvh.notes.toml"):
+        (tmp_path / name).write_text("format = 1\n")
+    with _warnings.catch_warnings():
+        _warnings.simplefilter("error")
+        assert find_sidecar("13_17.bvh", take_path=take_file) == tmp_path / "13_17.bvh.strikes.toml"
