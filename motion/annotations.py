@@ -82,7 +82,7 @@ from typing import Iterable
 
 import numpy as np
 
-from .atomic import write_atomic
+from .writing import write_file
 from .strikes import KINDS, Strike
 
 SIDECAR_SUFFIX = ".strikes.toml"
@@ -260,7 +260,7 @@ def write_sidecar(path: str | os.PathLike, strikes: Iterable[Strike], fps: float
     if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be a positive number, got {fps!r}")
     text = format_sidecar(strikes, fps, take=take, mode=mode)
-    return write_atomic(path, lambda fh: fh.write(text))
+    return write_file(path, lambda fh: fh.write(text))
 
 
 # ----------------------------------------------------------------------------- reading

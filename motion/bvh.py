@@ -29,6 +29,7 @@ from .errors import MotionFormatError
 from .limits import MAX_HIERARCHY_DEPTH, check_motion_size
 from .model import POSITION_CHANNELS, Motion, Skeleton
 from .rotations import euler_to_matrix, matrix_to_euler
+from .writing import write_file
 
 _CHANNEL_NAMES = {name.lower(): name for name in POSITION_CHANNELS + ("Xrotation", "Yrotation", "Zrotation")}
 
@@ -550,6 +551,8 @@ def write_bvh(path: str | Path, motion: Motion, *, precision: int = 9) -> None:
     """Write ``motion`` to a BVH file (native units, degrees, ``\\n`` line ends).
 
     Rotation channels keep each joint's order when it has three; other joints are written with
-    ``Zrotation Yrotation Xrotation``. The root always carries position channels.
+    ``Zrotation Yrotation Xrotation``. The root always carries position channels. The file is
+    written whole or not at all (:func:`vrfighter.motion.writing.write_file`).
     """
-    Path(path).write_text(format_bvh(motion, precision=precision), encoding="utf-8")
+    text = format_bvh(motion, precision=precision)
+    write_file(path, lambda fh: fh.write(text))

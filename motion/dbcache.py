@@ -24,6 +24,13 @@ clustering as ``clustering.<field>``, and ``meta`` (JSON text: format, code vers
 keys and strikes, skipped takes) and ``digest`` (SHA-256 over every other array's name, dtype,
 shape and bytes). It is written to a temporary file beside the target and renamed over it, so a
 crash while writing leaves the old cache whole.
+
+A path that holds something else is never overwritten: before reading or writing,
+:func:`check_cache_path` looks at the file's format (the zip magic of an ``.npz``, our members'
+names, a ``format`` key in ``meta``), not its name, and raises :class:`NotACacheError` for a file
+that is not a vrfighter cache (a BVH copied there, a folder, an empty file, another ``.npz``).
+``open_database(..., must_exist=True)`` raises :class:`MissingCacheError` instead of building a
+new cache where none is (``db info --db nope.npz``).
 """
 
 from __future__ import annotations
@@ -41,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from .clustering import DEFAULT_LINKS, POSE_POINTS, Clustering
-from .atomic import write_atomic
+from .writing import write_file
 from .database import (MI_FIELDS, POSE_RATE_HZ, Database, Previous, Progress, TakeData,
                        build_database)
 from .model import Skeleton
@@ -64,8 +71,79 @@ class CacheError(Exception):
     """A cache file that cannot be used (unreadable, truncated, corrupt, other format)."""
 
 
+class NotACacheError(CacheError):
+    """A cache path holding something that is not a vrfighter cache: it is neither read nor
+    overwritten. ``path`` is the path, ``reason`` what was found there."""
+
+    def __init__(self, path: str | os.PathLike, reason: str):
+        self.path = str(path)
+        self.reason = reason
+        super().__init__(f"{path}: not a vrfighter database cache ({reason}); it is left untouched: "
+                         "give another cache path, or move the file away")
+
+
+class MissingCacheError(CacheError):
+    """A cache that must exist (given explicitly for reading) is not there."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = str(path)
+        super().__init__(f"{path}: no database cache there; build one first (vrfighter db build --out {path})")
+
+
 class CacheWarning(UserWarning):
     """A cache was found unusable and is being rebuilt."""
+
+
+_ZIP_MAGIC = b"PK\x03\x04"
+_OUR_MEMBER_PREFIXES = ("take.", "clustering.", "meta.", "digest.")
+
+
+def check_cache_path(path: str | os.PathLike) -> bool:
+    """Whether ``path`` holds a vrfighter cache (True) or nothing (False); raises
+    :class:`NotACacheError` when it holds anything else.
+
+    A cache is recognised by its format, not its name: a regular file that starts with the zip
+    magic of an ``.npz`` whose first member is one of ours (``take.*``, ``clustering.*``, ``meta``,
+    ``digest``: :func:`cache_arrays`' names); when the zip is readable it must also hold ``meta``
+    and ``digest``, and ``meta`` a ``format`` key. A damaged cache of ours (truncated, bad CRC)
+    still counts as one, so it is rebuilt in place.
+    """
+    path = Path(path)
+    if not os.path.lexists(path):
+        return False
+    if path.is_dir():
+        raise NotACacheError(path, "it is a folder")
+    if not path.is_file():
+        raise NotACacheError(path, "it is not a regular file")
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(30 + 1024)
+    except OSError as err:
+        raise NotACacheError(path, f"it cannot be read: {err.strerror or err}") from None
+    if not head:
+        raise NotACacheError(path, "it is an empty file")
+    if not head.startswith(_ZIP_MAGIC) or len(head) < 30:
+        return _foreign(path, "it is not an .npz (zip) file")
+    name_length = int.from_bytes(head[26:28], "little")
+    first = head[30:30 + name_length].decode("latin-1")
+    if not (first.endswith(".npy") and first.startswith(_OUR_MEMBER_PREFIXES)):
+        return _foreign(path, f"a zip file whose first member is {first!r}")
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = set(z.namelist())
+            if not {"meta.npy", "digest.npy"} <= names:
+                return _foreign(path, "an .npz without vrfighter's meta and digest arrays")
+            with np.load(path, allow_pickle=False) as npz:
+                meta = json.loads(str(npz["meta"]))
+    except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError, KeyError):
+        return True  # ours by its members' names, but damaged: read_cache says how
+    if not (isinstance(meta, dict) and "format" in meta):
+        return _foreign(path, "an .npz whose meta has no format key")
+    return True
+
+
+def _foreign(path: Path, reason: str) -> bool:
+    raise NotACacheError(path, reason)
 
 
 # ----------------------------------------------------------------------------- writing
@@ -154,12 +232,17 @@ def cache_arrays(db: Database) -> dict[str, np.ndarray]:
 
 
 def save_cache(db: Database, path: str | os.PathLike) -> Path:
-    """Write ``db`` to ``path`` (folders created; atomic: temporary file, then rename).
-    ValueError for a :meth:`~vrfighter.motion.database.Database.select` subset (its takes and clips differ)."""
+    """Write ``db`` to ``path`` (folders created; atomic: temporary file in the same folder,
+    fsync, rename, fsync of the folder; an existing cache keeps its permission bits).
+
+    Raises :class:`NotACacheError` (and writes nothing) when ``path`` holds something other
+    than a vrfighter cache, and ValueError for a
+    :meth:`~vrfighter.motion.database.Database.select` subset (its takes and clips differ)."""
     if db.subset:
         raise ValueError("a subset of a database (Database.select) cannot be saved as its cache")
+    check_cache_path(path)
     arrays = cache_arrays(db)
-    return write_atomic(path, lambda fh: np.savez(fh, **arrays), binary=True)
+    return write_file(path, lambda fh: np.savez(fh, **arrays), binary=True)
 
 
 # ----------------------------------------------------------------------------- reading
@@ -245,10 +328,13 @@ def _take_from_arrays(fields: dict[str, np.ndarray], tm: dict, path: Path) -> Ta
 def read_cache(path: str | os.PathLike) -> tuple[Previous, dict]:
     """Read and verify a cache file: ``(previous build, meta)``.
 
-    Raises FileNotFoundError when there is no file and :class:`CacheError` when it is unusable
-    (nothing of it is returned then).
+    Raises FileNotFoundError when there is no file, :class:`NotACacheError` when the file is not
+    a vrfighter cache at all and :class:`CacheError` when it is unusable (nothing of it is
+    returned then).
     """
     path = Path(path)
+    if not check_cache_path(path):
+        raise FileNotFoundError(f"{path}: no such file")
     arrays = _read_arrays(path)
     _check("meta" in arrays and "digest" in arrays, path, "no meta/digest")
     stored = str(arrays.pop("digest"))
@@ -291,7 +377,7 @@ def open_database(data_dir: str | os.PathLike, cache_path: str | os.PathLike | N
                   annotation_dir: str | os.PathLike | None = None, progress: Progress | None = None,
                   rebuild: bool = False, k: int | None = None, n_links: int = DEFAULT_LINKS,
                   seed: int = 0, pose_rate: float = POSE_RATE_HZ, detector: DetectorParams | None = None,
-                  takes=None, write_errors: str = "raise") -> Database:
+                  takes=None, write_errors: str = "raise", must_exist: bool = False) -> Database:
     """The database of ``data_dir``, through the cache at ``cache_path`` (None: no cache).
 
     Reuses what the cache holds (see the module docstring), rebuilds what changed, writes the
@@ -300,12 +386,17 @@ def open_database(data_dir: str | os.PathLike, cache_path: str | os.PathLike | N
     ``cache`` is the path and ``cache_status`` one of ``"loaded"`` (nothing rebuilt), ``"updated"``
     (some takes rebuilt), ``"built"`` (no usable cache), ``"not cached"`` (no cache path, or it
     could not be written and ``write_errors="warn"``).
-    Raises :class:`~vrfighter.motion.database.DatabaseError` (bad sidecar, no clips) and, with
+    Raises :class:`NotACacheError` before any work when ``cache_path`` holds something that is
+    not a vrfighter cache (it is left untouched); :class:`MissingCacheError` when
+    ``must_exist`` (a cache given explicitly for reading) and there is no file;
+    :class:`~vrfighter.motion.database.DatabaseError` (bad sidecar, no clips) and, with
     ``write_errors="raise"``, OSError when the cache cannot be written (with ``"warn"``: a
     :class:`CacheWarning` and the database is still returned).
     """
     if write_errors not in ("raise", "warn"):
         raise ValueError(f"write_errors must be 'raise' or 'warn', got {write_errors!r}")
+    if cache_path is not None and not check_cache_path(cache_path) and must_exist:
+        raise MissingCacheError(cache_path)
     previous = None
     status = "built"
     if cache_path is not None and not rebuild:
@@ -313,6 +404,8 @@ def open_database(data_dir: str | os.PathLike, cache_path: str | os.PathLike | N
             previous, _ = read_cache(cache_path)
         except FileNotFoundError:
             previous = None
+        except NotACacheError:
+            raise
         except CacheError as err:
             warnings.warn(CacheWarning(f"{err}; rebuilding the database"), stacklevel=2)
             previous = None
@@ -340,5 +433,5 @@ def open_database(data_dir: str | os.PathLike, cache_path: str | os.PathLike | N
     return db
 
 
-__all__ = ["CACHE_FORMAT", "CACHE_FILE_NAME", "CacheError", "CacheWarning", "cache_arrays", "save_cache",
-           "read_cache", "open_database"]
+__all__ = ["CACHE_FORMAT", "CACHE_FILE_NAME", "CacheError", "CacheWarning", "MissingCacheError",
+           "NotACacheError", "cache_arrays", "check_cache_path", "save_cache", "read_cache", "open_database"]

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
+import stat
 import shutil
 import warnings
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -163,19 +166,15 @@ def test_other_settings_rebuild(built):
     assert slower.rebuilt_takes == N_TAKES and slower.n_poses < db.n_poses
 
 
-@pytest.mark.parametrize("damage", ["truncate", "flip", "garbage", "empty"])
+@pytest.mark.parametrize("damage", ["truncate", "flip"])
 def test_a_damaged_cache_is_rebuilt_with_a_warning(built, damage):
     data, cache, db = built
     raw = bytearray(cache.read_bytes())
     if damage == "truncate":
         raw = raw[: len(raw) // 2]
-    elif damage == "flip":
+    else:
         for k in range(len(raw) // 3, len(raw) // 3 + 64):
             raw[k] ^= 0x5A
-    elif damage == "garbage":
-        raw = bytearray(b"this is not a zip file" * 100)
-    else:
-        raw = bytearray()
     cache.write_bytes(bytes(raw))
     with pytest.raises(CacheError):
         read_cache(cache)
@@ -328,3 +327,90 @@ def test_a_subset_cannot_be_saved(built, tmp_path):
     _, _, db = built
     with pytest.raises(ValueError, match="subset"):
         save_cache(db.select([0, 1]), tmp_path / "subset.npz")
+
+
+# ----------------------------------------------------------------------------- not ours (issue 17)
+
+def _foreign_files(mocap_dir, tmp_path):
+    npz = tmp_path / "other.npz"
+    np.savez(npz, weights=np.arange(10))
+    return {
+        "bvh": (mocap_dir / "cmu-mocap" / "bvh" / "135_04.bvh").read_bytes(),
+        "garbage": b"this is not a zip file" * 100,
+        "empty": b"",
+        "zip": _zip_bytes(tmp_path),
+        "npz": npz.read_bytes(),
+    }
+
+
+def _zip_bytes(tmp_path):
+    path = tmp_path / "some.zip"
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("notes.txt", "hello")
+    return path.read_bytes()
+
+
+@pytest.mark.parametrize("kind", ["bvh", "garbage", "empty", "zip", "npz"])
+def test_a_file_that_is_not_a_cache_is_refused_and_left_untouched(built, mocap_dir, tmp_path, kind):
+    from vrfighter.motion.dbcache import NotACacheError
+
+    data, cache, db = built
+    content = _foreign_files(mocap_dir, tmp_path)[kind]
+    cache.write_bytes(content)
+    os.chmod(cache, 0o640)
+    for call in (lambda: open_database(data, cache), lambda: open_database(data, cache, rebuild=True),
+                 lambda: save_cache(db, cache), lambda: read_cache(cache)):
+        with pytest.raises(NotACacheError, match="not a vrfighter database cache") as info:
+            call()
+        assert str(cache) in str(info.value)
+    assert cache.read_bytes() == content  # was replaced by a 15 MB cache, mode 0600
+    assert stat.S_IMODE(cache.stat().st_mode) == 0o640
+    assert sorted(p.name for p in cache.parent.iterdir()) == [cache.name]
+
+
+def test_a_folder_at_the_cache_path_is_refused(built):
+    from vrfighter.motion.dbcache import NotACacheError
+
+    data, cache, _ = built
+    cache.unlink()
+    cache.mkdir()
+    with pytest.raises(NotACacheError, match="folder"):
+        open_database(data, cache)
+    assert cache.is_dir() and list(cache.iterdir()) == []
+
+
+def test_a_cache_that_must_exist_is_not_built(built, tmp_path):
+    from vrfighter.motion.dbcache import MissingCacheError
+
+    data, _, _ = built
+    missing = tmp_path / "nope.npz"
+    with pytest.raises(MissingCacheError, match="nope.npz"):
+        open_database(data, missing, must_exist=True)  # built a new file silently
+    assert not missing.exists()
+
+
+def test_an_existing_cache_must_exist_and_loads(built):
+    data, cache, _ = built
+    assert open_database(data, cache, must_exist=True).cache_status == "loaded"
+
+
+def test_a_rewritten_cache_keeps_its_mode_and_the_folder_is_synced(built, monkeypatch):
+    from vrfighter.motion import writing
+
+    data, cache, _ = built
+    os.chmod(cache, 0o644)
+    synced = []
+    real = writing.fsync_folder
+    monkeypatch.setattr(writing, "fsync_folder", lambda folder: (synced.append(Path(folder)), real(folder)))
+    assert open_database(data, cache, rebuild=True).cache_status == "built"
+    assert stat.S_IMODE(cache.stat().st_mode) == 0o644  # was set to 0600
+    assert synced == [cache.parent]
+
+
+def test_a_new_cache_gets_the_usual_mode(built, tmp_path):
+    _, _, db = built
+    target = tmp_path / "fresh" / "db.npz"
+    save_cache(db, target)
+    umask = os.umask(0o022)
+    os.umask(umask)
+    assert stat.S_IMODE(target.stat().st_mode) == 0o666 & ~umask
