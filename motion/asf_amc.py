@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import MotionFormatError
-from .limits import BYTES_PER_JOINT_FRAME, MAX_HIERARCHY_DEPTH, check_motion_size, memory_bound
+from .limits import BYTES_PER_JOINT_FRAME, MAX_ABS_VALUE, MAX_HIERARCHY_DEPTH, check_motion_size, memory_bound
 from .model import Motion, Skeleton
 from .rotations import euler_to_matrix
 
@@ -116,6 +116,8 @@ def _parse_float(token: str, what: str, file: str, line: int) -> float:
         raise MotionFormatError(f"{what}: {token!r} is not a number", file, line) from None
     if not math.isfinite(value):
         raise MotionFormatError(f"{what}: {token!r} is not a finite number", file, line)
+    if abs(value) > MAX_ABS_VALUE:
+        raise MotionFormatError(f"{what}: {token} is out of range (|value| <= {MAX_ABS_VALUE:g})", file, line)
     return value
 
 
@@ -624,7 +626,7 @@ def _frame_values_fast(block: bytes, slots: dict[bytes, _Slot], n_columns: int, 
         numeric = np.array(tokens, dtype=object).reshape(n_frames, stride)[:, source].astype(np.float64)
     except (ValueError, TypeError):
         return None
-    if not np.isfinite(numeric).all():
+    if not (np.abs(numeric) <= MAX_ABS_VALUE).all():  # also nan, inf
         return None
     values = np.zeros((n_frames, n_columns))
     values[:, target] = numeric

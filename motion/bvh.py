@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import MotionFormatError
-from .limits import MAX_HIERARCHY_DEPTH, check_motion_size
+from .limits import MAX_ABS_VALUE, MAX_HIERARCHY_DEPTH, check_motion_size, check_scale
 from .model import POSITION_CHANNELS, Motion, Skeleton
 from .rotations import euler_to_matrix, matrix_to_euler
 from .writing import write_file
@@ -128,6 +128,8 @@ class _HeaderParser:
             raise self.error(f"expected a number, found {tok.text!r}", tok) from None
         if not math.isfinite(value):
             raise self.error(f"non-finite number {tok.text!r}", tok)
+        if abs(value) > MAX_ABS_VALUE:
+            raise self.error(f"number {tok.text} is out of range (|value| <= {MAX_ABS_VALUE:g})", tok)
         return value
 
     def parse(self) -> None:
@@ -304,6 +306,8 @@ def _frame_rows_slow(lines: list[str], first: int, n_channels: int, file: str) -
             raise MotionFormatError(f"not a number: {bad!r}", file, number) from None
         if not all(math.isfinite(v) for v in row):
             raise MotionFormatError("non-finite value (nan or inf) in frame row", file, number)
+        if any(abs(v) > MAX_ABS_VALUE for v in row):
+            raise MotionFormatError(f"value out of range (|value| <= {MAX_ABS_VALUE:g}) in frame row", file, number)
         rows.append(row)
     return np.array(rows, dtype=np.float64).reshape(len(rows), n_channels)
 
@@ -333,7 +337,7 @@ def _frame_rows(lines: list[str], first: int, n_channels: int, file: str) -> np.
         return _frame_rows_slow(lines, first, n_channels, file)
     if values.size == 0:
         return np.zeros((0, n_channels))
-    if values.shape[1] != n_channels or not np.isfinite(values).all():
+    if values.shape[1] != n_channels or not (np.abs(values) <= MAX_ABS_VALUE).all():  # also nan, inf
         return _frame_rows_slow(lines, first, n_channels, file)
     return values
 
@@ -416,10 +420,11 @@ def parse_bvh(text: str, name: str = "<text>", *, scale_to_m: float | None = Non
     """Parse BVH text into a :class:`Motion` (native units).
 
     ``name`` is used in messages. ``scale_to_m`` (metres per file unit) and ``units`` override
-    the size-based unit detection of :func:`detect_scale`. Raises :class:`MotionFormatError` on
-    anything malformed, and on a motion that would need more memory than
+    the size-based unit detection of :func:`detect_scale` (ValueError unless positive and finite).
+    Raises :class:`MotionFormatError` on anything malformed, and on a motion that would need more memory than
     :func:`vrfighter.motion.limits.memory_bound` allows for the text's size.
     """
+    check_scale(scale_to_m)
     table = parse_bvh_table(text, name)
     skeleton = table.skeleton
     check_motion_size(table.values.shape[0], skeleton.n_joints, table.values.shape[1], table.text_size,

@@ -12,6 +12,7 @@ import numpy as np
 
 from . import asf_amc, bvh
 from .errors import MotionFormatError
+from .limits import check_scale
 from .model import Motion
 
 FORMATS = {".bvh": "bvh", ".amc": "asf/amc", ".asf": "asf"}
@@ -48,9 +49,11 @@ def load_motion(path: str | Path, *, asf: str | Path | None = None,
                 scale_to_m: float | None = None) -> Motion:
     """Read a BVH, AMC (with its ASF) or ASF file into a :class:`Motion` (native units).
 
-    ``scale_to_m`` overrides the file's or the detected unit. Raises MotionFormatError for
+    ``scale_to_m`` overrides the file's or the detected unit (ValueError unless positive and
+    finite). Raises MotionFormatError for
     anything that cannot be read, naming the file and line.
     """
+    check_scale(scale_to_m)
     path = Path(path)
     kind = motion_format(path)
     if kind == "bvh":

@@ -10,6 +10,8 @@ hundreds of megabytes.
 
 from __future__ import annotations
 
+import math
+
 from .errors import MotionFormatError
 
 MEMORY_FACTOR = 50
@@ -20,6 +22,10 @@ BYTES_PER_JOINT_FRAME = 320
 """Peak bytes per joint and frame while a motion is built: the local rotation (72) and
 translation (24) the :class:`~vrfighter.motion.model.Motion` keeps, plus the Euler-to-matrix
 temporaries (measured: ~270-310 on CMU 135_02 as BVH and AMC)."""
+MAX_ABS_VALUE = 1e9
+"""Largest magnitude of a number in a motion file (file units or angle units): a kilometre in
+millimetres is 1e6, so no capture comes near it, while sums of offsets along a chain or the
+rotation maths of larger values could overflow to non-finite positions."""
 MAX_HIERARCHY_DEPTH = 128
 """Deepest joint nesting accepted (a human skeleton with fingers is ~15 deep); deeper ones are
 refused rather than overflowing the recursion of readers and writers."""
@@ -28,6 +34,16 @@ refused rather than overflowing the recursion of readers and writers."""
 def memory_bound(input_bytes: int) -> int:
     """Bytes a read of an input of ``input_bytes`` bytes may use at its peak."""
     return MEMORY_FACTOR * max(0, int(input_bytes)) + MEMORY_CONSTANT
+
+
+def check_scale(scale_to_m: float | None) -> None:
+    """ValueError unless ``scale_to_m`` (metres per file unit, given by a caller) is None or a
+    positive finite number (a scale of -1 made a skeleton -30 m tall, 0 made it 0 m)."""
+    if scale_to_m is None:
+        return
+    if isinstance(scale_to_m, bool) or not isinstance(scale_to_m, (int, float)) \
+            or not (math.isfinite(scale_to_m) and scale_to_m > 0):
+        raise ValueError(f"scale_to_m must be a positive number of metres per file unit, got {scale_to_m!r}")
 
 
 def check_motion_size(n_frames: int, n_joints: int, n_values: int, input_bytes: int,

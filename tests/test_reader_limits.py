@@ -254,3 +254,31 @@ def test_deeply_nested_toml_is_its_typed_error(tmp_path, loader, error):
     path.write_bytes(b"a = " + b"[" * 5000 + b"]" * 5000 + b"\n")  # RecursionError in tomllib
     with pytest.raises(error):
         loader(path)
+
+
+# ----------------------------------------------------------------------------- magnitudes and scales
+
+
+@pytest.mark.parametrize("old,new", [(b"OFFSET 0 10 0", b"OFFSET 0 1e308 0"),
+                                     (b"1 90 -1 10", b"1 90 -1e300 10")])
+def test_bvh_numbers_that_overflow_positions_are_format_errors(old, new):
+    data = small_bvh().replace(old, new)
+    with pytest.raises(MotionFormatError, match="out of range") as info:
+        bvh.parse_bvh(data.decode(), "big.bvh")  # gave non-finite positions
+    assert info.value.line == line_of(data, new)
+
+
+def test_asf_bone_length_that_overflows_is_a_format_error():
+    data = SMALL_ASF.replace(b"length 3\n", b"length 1e308\n")
+    with pytest.raises(MotionFormatError, match="out of range"):
+        parse_asf(data, "big.asf")
+
+
+@pytest.mark.parametrize("scale", [-1.0, 0.0, float("nan"), float("inf")])
+def test_a_given_scale_must_be_positive(tmp_path, scale):
+    path = tmp_path / "s.bvh"
+    path.write_bytes(small_bvh())
+    with pytest.raises(ValueError, match="scale_to_m"):
+        load_motion(path, scale_to_m=scale)  # -1 gave a -30 m skeleton
+    with pytest.raises(ValueError, match="scale_to_m"):
+        bvh.parse_bvh(small_bvh().decode(), "s.bvh", scale_to_m=scale)
