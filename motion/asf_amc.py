@@ -25,6 +25,7 @@ line-by-line reader that accepts the same files and points at the offending line
 
 from __future__ import annotations
 
+import io
 import math
 import re
 from dataclasses import dataclass, field
@@ -183,19 +184,33 @@ class _Asf:
     seen: set[str] = field(default_factory=set)  # section keywords present
 
 
-def _asf_lines(data: bytes) -> list[tuple[int, str, list[str]]]:
-    """Non-blank lines of an ASF as ``(line number, raw text, tokens)``.
+_READ_SECTIONS = (":units", ":root", ":bonedata", ":hierarchy")
+
+
+def _asf_lines(data: bytes) -> list[tuple[int, str, tuple[str, ...]]]:
+    """Non-blank lines of an ASF as ``(line number, "(" or "", tokens)``.
 
     Comments (``#`` to end of line) are dropped; commas and parentheses count as white space, as
-    the Acclaim definition says.
+    the Acclaim definition says. The middle item is ``"("`` for a line that starts with one (a
+    continued ``limits`` list). Lines inside sections that are not read (``:documentation``,
+    vendor sections) are left out but for their keyword line, and repeated words share one
+    string, so the list stays within the readers' memory bound however the file is laid out.
     """
     out = []
+    shared: dict[str, str] = {}
+    skipping = False
     text = _normalise_newlines(data).decode("latin-1")
-    for number, raw in enumerate(text.split("\n"), start=1):
+    for number, raw in enumerate(io.StringIO(text), start=1):  # lazily: no list of every line
         raw = raw.split("#", 1)[0]
         tokens = raw.replace(",", " ").replace("(", " ").replace(")", " ").split()
-        if tokens:
-            out.append((number, raw.strip(), tokens))
+        if not tokens:
+            continue
+        if tokens[0].startswith(":"):
+            skipping = tokens[0].lower() not in _READ_SECTIONS
+        elif skipping:
+            continue
+        out.append((number, "(" if raw.lstrip().startswith("(") else "",
+                    tuple(shared.setdefault(t, t) for t in tokens)))
     return out
 
 

@@ -282,3 +282,10 @@ def test_a_given_scale_must_be_positive(tmp_path, scale):
         load_motion(path, scale_to_m=scale)  # -1 gave a -30 m skeleton
     with pytest.raises(ValueError, match="scale_to_m"):
         bvh.parse_bvh(small_bvh().decode(), "s.bvh", scale_to_m=scale)
+
+
+def test_asf_with_a_long_documentation_reads_within_the_bound():
+    data = SMALL_ASF.replace(b"  three bones\n", b"x\n" * 500_000)  # took 131x its size
+    peak, err = peak_bytes(lambda: parse_asf(data, "doc.asf"))
+    assert err is None
+    assert peak < 50 * len(data)
