@@ -323,6 +323,8 @@ def read_sidecar(path: str | os.PathLike, take: str, fps: float, *,
     TOML, unknown keys, a wrong ``format``/``take``/``fps``/``mode``, an unknown kind, missing or
     doubly-given times, bounds out of order or beyond the take, and duplicate entries."""
     file = str(path)
+    if os.path.exists(path) and not os.path.isfile(path):
+        raise AnnotationError("cannot read: not a regular file", file)
     try:
         with open(path, "rb") as fh:
             data = tomllib.load(fh)

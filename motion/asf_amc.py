@@ -103,6 +103,8 @@ def _normalise_newlines(data: bytes) -> bytes:
 
 def _read_bytes(path: str | Path) -> bytes:
     """The bytes of ``path``; an unreadable file is a MotionFormatError naming it."""
+    if Path(path).exists() and not Path(path).is_file():  # a folder, a device, a pipe: no size to bound
+        raise MotionFormatError("not a regular file", str(path))
     try:
         return Path(path).read_bytes()
     except OSError as exc:

@@ -394,6 +394,8 @@ def load_body_map_override(path: str | os.PathLike, skeleton: Skeleton | None = 
     point, a value that is not a string, or an unknown joint.
     """
     file = str(path)
+    if os.path.exists(path) and not os.path.isfile(path):
+        raise BodyMapOverrideError("cannot read file: not a regular file", file)
     try:
         with open(path, "rb") as fh:
             data = tomllib.load(fh)

@@ -479,6 +479,8 @@ def read_bvh(path: str | Path, *, scale_to_m: float | None = None, units: str | 
     unreadable files.
     """
     path = Path(path)
+    if path.exists() and not path.is_file():  # a folder, a device, a pipe: no size to bound
+        raise MotionFormatError("not a regular file", str(path))
     try:
         raw = path.read_bytes()
     except OSError as exc:

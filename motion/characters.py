@@ -421,6 +421,8 @@ def load_characters(path: str | os.PathLike) -> dict[str, Character]:
     file (and character and field) for an unreadable file, bad TOML or a bad character.
     """
     file = str(path)
+    if os.path.exists(path) and not os.path.isfile(path):
+        raise CharacterError("cannot read file: not a regular file", file)
     try:
         with open(path, "rb") as fh:
             data = tomllib.load(fh)

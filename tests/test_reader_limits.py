@@ -289,3 +289,26 @@ def test_asf_with_a_long_documentation_reads_within_the_bound():
     peak, err = peak_bytes(lambda: parse_asf(data, "doc.asf"))
     assert err is None
     assert peak < 50 * len(data)
+
+
+@pytest.mark.parametrize("reader", [bvh.read_bvh, asf_amc.read_asf])
+def test_a_device_is_not_read(reader):
+    if not Path("/dev/zero").exists():
+        pytest.skip("no /dev/zero")
+    with pytest.raises(MotionFormatError, match="regular file"):
+        reader("/dev/zero")  # never ends
+
+
+def test_a_folder_named_like_a_take_is_a_format_error(tmp_path):
+    folder = tmp_path / "take.bvh"
+    folder.mkdir()
+    with pytest.raises(MotionFormatError, match="regular file"):
+        load_motion(folder)
+
+
+@pytest.mark.parametrize("loader,error", [(load_body_map_override, BodyMapOverrideError),
+                                          (load_characters, CharacterError)])
+def test_a_device_is_not_read_as_toml(loader, error):
+    if Path("/dev/zero").exists():
+        with pytest.raises(error, match="regular file"):
+            loader("/dev/zero")
