@@ -4,13 +4,16 @@ A reader (or a crash, or a power cut) sees either the old file or the new one, n
 one: the data go to a temporary file in the target's folder (so the rename stays on one file
 system), are flushed and fsynced, the temporary file is renamed over the target with
 :func:`os.replace` (atomic on POSIX and Windows), and the folder is fsynced so the rename itself
-is on disk. On any error the temporary file is removed and the target left as it was.
+is on disk. On any error the temporary file is removed and the target left as it was. The new
+file keeps an existing target's permission bits, else gets what ``open(path, "w")`` would give
+(``0o666`` less the umask), not the temporary file's ``0600``.
 """
 
 from __future__ import annotations
 
 import os
 import shutil
+import stat
 import tempfile
 from pathlib import Path
 from typing import IO, Callable
@@ -23,11 +26,13 @@ def write_atomic(path: str | os.PathLike, write: Callable[[IO], None], *, binary
     the error propagates."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    mode = target_mode(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with (os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", encoding="utf-8", newline="\n")) as fh:
             write(fh)
             fh.flush()
+            os.fchmod(fh.fileno(), mode)
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
@@ -38,6 +43,27 @@ def write_atomic(path: str | os.PathLike, write: Callable[[IO], None], *, binary
         raise
     _fsync_folder(path.parent)
     return path
+
+
+def target_mode(path: Path) -> int:
+    """Permission bits a file written at ``path`` gets: the existing file's, else ``0o666`` less
+    the process umask."""
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        return 0o666 & ~_umask()
+
+
+def _umask() -> int:
+    """The process umask, read without changing it (Linux ``/proc``; ``0o022`` elsewhere)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0o022
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
