@@ -1,6 +1,6 @@
 """Start-up (issue 16 figures): how long the command line takes to answer, against Python itself.
 
-In the same run, each a median of 10 (``quick``: 5) child processes, taken in turns so that the
+In the same run, each a median of 10 (``quick``: 3) child processes, taken in turns so that the
 machine's load falls on all alike:
 
 - ``startup_python_ms``: ``python -c pass``, the baseline (the interpreter alone);
@@ -90,7 +90,7 @@ def first_frame(data_dir: Path | None, repeats: int) -> tuple[float | None, dict
 
 def run(data_dir: Path | None = None, quick: bool = False) -> list[Figure]:
     """Measure and return the figures (milliseconds for the help, seconds for the first frame)."""
-    helps = help_times(5 if quick else 10)
+    helps = help_times(3 if quick else 10)
     base = helps.pop("python")
     top = helps.pop("")
     worst = max(helps, key=helps.get) if helps else None

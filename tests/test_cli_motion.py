@@ -124,7 +124,8 @@ def test_data_survey_lists_every_take(mocap_dir):
 
 
 def test_bench_json_has_figures_and_units(mocap_dir):
-    out = json.loads(vrfighter("--data", mocap_dir, "bench", "--quick", "--json").stdout)
+    # the suite whose figures are checked (every suite in one child took over the 300 s budget at load)
+    out = json.loads(vrfighter("--data", mocap_dir, "bench", "--quick", "--only", "io", "--json").stdout)
     for name in ("bvh_parse_fps", "bvh_read_fps", "fk_fps", "bvhio_parse_fps"):
         assert out[name] > 0 and out["units"][name] == "frames/s"
 
