@@ -385,6 +385,7 @@ class Session:
             self.worker = SearchWorker(self.retriever.search, clock=self.clock,
                                        prepare=lambda sel, job: animator.prepare(sel, db, job.request.character)).start()
             self._threads.append(self.worker)
+            self._start_warm_up()
             now = lambda: self.clock() - self.t0  # noqa: E731
             self.bus = CommandBus(now, ScriptScheduler(script) if script else None)
             restore.append(self._install_signals())
@@ -671,9 +672,6 @@ class Session:
                 f = self.clock()
                 if k == 0:
                     self.startup.mark("first_frame")
-                    # the clips' preparation is for the strikes to come, not for the first frame:
-                    # started earlier it takes the CPU from the render set-up (~0.3 s later frame)
-                    self._start_warm_up()
                 # ---- log
                 stage = {"tracker_ms": (b - a) * 1e3, "head_ms": (c - b) * 1e3, "behaviour_ms": (d - c) * 1e3,
                          "adapt_ms": (e - d) * 1e3, "render_ms": (f - e) * 1e3}
