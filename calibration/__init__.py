@@ -10,6 +10,6 @@
 - :mod:`vrfighter.calibration.procedures`: measurement files, putting results into a rig, writing the rig
   file atomically with a backup, refusing results over the thresholds unless forced.
 
-The command line is ``vrfighter calibrate room|glasses|screens`` (``runtime/cmd_calibrate.py``).
+The command line is ``vrfighter calibrate room|glasses|screens`` (``runtime/cli/cmd_calibrate.py``).
 Uses :mod:`rig` for geometry and :mod:`drivers` for tracker data.
 """

@@ -14,5 +14,5 @@ end-to-end test has one. Pure cores, thin shells:
 - :mod:`.sender`: the UDP socket (unicast or multicast) and the drift-free pacing loop.
 - :mod:`.command_server`: the DTrack2 remote-command state machine and its TCP server.
 
-The command line is ``vrfighter sim-tracker`` (``runtime/cmd_sim.py``).
+The command line is ``vrfighter sim-tracker`` (``runtime/cli/cmd_sim.py``).
 """
