@@ -57,6 +57,8 @@ from .clustering import (DEFAULT_LINKS, POSE_POINTS, Clustering, cloud, cluster_
 from .errors import BodyMapError, MotionFormatError
 from .fk import forward_kinematics
 from .io import find_asf_for, load_motion
+from .mirror import (mirror_box, mirror_clustering, mirror_features, mirror_frames, mirror_mi, mirror_points,
+                     mirror_vectors, mirrored_kind)
 from .mirep import BodyLayout, MIClip, encode_positions, layout_of, reference_from_motion
 from .model import Motion, Skeleton
 from .morphology import Morphology, measure
@@ -159,7 +161,8 @@ def file_digest(path: Path) -> str:
 class BuildConfig:
     """What a build was asked for. ``take_key`` covers what changes the per-take data (pose rate,
     detector thresholds, annotation directory); ``k``, ``n_links`` and ``seed`` only change the
-    clustering."""
+    clustering; ``mirror``: every clip is also there mirrored (:mod:`vrfighter.motion.mirror`;
+    derived at assembly, nothing of it is cached)."""
 
     pose_rate: float = POSE_RATE_HZ
     detector: DetectorParams | None = None
@@ -167,6 +170,7 @@ class BuildConfig:
     k: int | None = None
     n_links: int = DEFAULT_LINKS
     seed: int = 0
+    mirror: bool = True
 
     def take_key(self) -> str:
         return f"rate={self.pose_rate!r};detector={self.detector!r};annotations={self.annotation_dir!r}"
@@ -418,7 +422,10 @@ class Clip:
     frames ``start:stop`` (capture frame, floor at y = 0); ``trajectory`` ``(F, 3)`` is the
     captured hit point in the start root frame, ``box`` ``(2, 3)`` its min and max
     corners; ``origin``/``axes`` the start root frame in the capture frame; ``poses`` the slice of
-    the database's pose rows that belong to this clip.
+    the database's pose rows that belong to this clip. ``mirrored``: the clip is the mirror image
+    of clip ``mirror_of`` (:mod:`vrfighter.motion.mirror`: capture X negated, left and right
+    swapped, so a left kick becomes a right kick of the same actor); every array above is then
+    the mirror's (``origin``/``axes`` in the mirrored capture frame).
     """
 
     index: int
@@ -440,6 +447,8 @@ class Clip:
     origin: np.ndarray
     axes: np.ndarray
     poses: slice
+    mirrored: bool = False
+    mirror_of: int = -1
 
     @property
     def n_frames(self) -> int:
@@ -512,6 +521,31 @@ class Database:
     cache: str = ""
     cache_status: str = ""
     subset: bool = False
+    base_clustering: Clustering | None = None
+
+    @property
+    def n_mirrored(self) -> int:
+        """Clips that are mirror images of captured ones."""
+        return sum(1 for c in self.clips if c.mirrored)
+
+    @property
+    def has_mirrors(self) -> bool:
+        """The database holds every captured clip's mirror, as its second half of clips and
+        pose rows (row ``r + n_poses / 2`` mirrors row ``r``)."""
+        return self.base_clustering is not None and self.n_mirrored > 0
+
+    def without_mirrors(self) -> "Database":
+        """The same database without the mirrored clips (the captured clips only; shares the
+        arrays). Itself when it has none."""
+        if not self.has_mirrors:
+            return self
+        n_clips, n = len(self.clips) - self.n_mirrored, self.n_poses // 2
+        config = BuildConfig(**{**self.config.__dict__, "mirror": False})
+        return Database(**{**self.__dict__, "clips": self.clips[:n_clips], "pose_clip": self.pose_clip[:n],
+                           "pose_frame": self.pose_frame[:n], "pose_actor": self.pose_actor[:n],
+                           "pose_before_hit": self.pose_before_hit[:n], "pose_points": self.pose_points[:n],
+                           "pose_features": self.pose_features[:n], "clustering": self.base_clustering,
+                           "base_clustering": None, "config": config})
 
     @property
     def n_poses(self) -> int:
@@ -553,12 +587,15 @@ class Database:
         return pose_features(clip)
 
     def info(self) -> dict:
-        """The ``db info --json`` object: clips, actors (name, height_m, clips), kinds, poses,
-        clusters, build_seconds."""
+        """The ``db info --json`` object: clips (mirrored ones included), mirrored_clips, actors
+        (name, height_m, clips, mirrored_clips), kinds, poses, clusters, build_seconds."""
         per_actor = np.bincount([c.actor for c in self.clips], minlength=len(self.actors))
+        mirrored = np.bincount([c.actor for c in self.clips if c.mirrored], minlength=len(self.actors))
         return {
             "clips": len(self.clips),
-            "actors": [{"name": a.name, "height_m": round(a.height_m, 3), "clips": int(per_actor[i])}
+            "mirrored_clips": self.n_mirrored,
+            "actors": [{"name": a.name, "height_m": round(a.height_m, 3), "clips": int(per_actor[i]),
+                        "mirrored_clips": int(mirrored[i])}
                        for i, a in enumerate(self.actors)],
             "kinds": self.kind_counts(),
             "poses": self.n_poses,
@@ -569,41 +606,51 @@ class Database:
     def recluster(self, k: int | None = None, *, n_links: int | None = None,
                   seed: int | None = None) -> "Database":
         """The same clips with a new clustering (``k`` clusters; None: the default for the
-        number of poses). The other fields are shared with this database."""
+        number of captured poses, twice with the mirrors). With mirrored clips, the captured poses
+        get ``k // 2`` clusters and their mirrors the mirrored ones. The other fields are shared
+        with this database."""
         n_links = self.config.n_links if n_links is None else n_links
         seed = self.config.seed if seed is None else seed
-        config = BuildConfig(self.config.pose_rate, self.config.detector, self.config.annotation_dir,
-                             k, n_links, seed)
-        clustering = cluster_poses(self.pose_features, k, n_links=n_links, groups=self.pose_clip, seed=seed)
-        return Database(**{**self.__dict__, "clustering": clustering, "config": config, "reclustered": True,
-                           "clustering_key": clustering_key(self.take_data, config)})
+        config = BuildConfig(**{**self.config.__dict__, "k": k, "n_links": n_links, "seed": seed})
+        if self.has_mirrors:  # the captured rows in k / 2 clusters, and their mirror
+            n = self.n_poses // 2
+            half = None if k is None else max(1, int(k) // 2)
+            base = cluster_poses(self.pose_features[:n], half, n_links=n_links, groups=self.pose_clip[:n], seed=seed)
+            clustering = mirror_clustering(base, n)
+        else:
+            base = None
+            clustering = cluster_poses(self.pose_features, k, n_links=n_links, groups=self.pose_clip, seed=seed)
+        return Database(**{**self.__dict__, "clustering": clustering, "base_clustering": base, "config": config,
+                           "reclustered": True, "clustering_key": clustering_key(self.take_data, config)})
 
     def select(self, clips: Iterable[int], *, k: int | None = None) -> "Database":
         """A database of only the given clips (indices), re-indexed and re-clustered (``k``:
         None for the default) -- for measuring how the search scales with the number of clips.
         It is marked ``subset`` and cannot be saved as a cache."""
         keep = sorted(set(int(i) for i in clips))
+        renumber = {old: new for new, old in enumerate(keep)}
         new_clips, rows = [], []
         start = 0
         for new_index, i in enumerate(keep):
             c = self.clips[i]
             n = c.poses.stop - c.poses.start
             rows.append(np.arange(c.poses.start, c.poses.stop))
-            new_clips.append(Clip(**{**c.__dict__, "index": new_index, "poses": slice(start, start + n)}))
+            new_clips.append(Clip(**{**c.__dict__, "index": new_index, "poses": slice(start, start + n),
+                                     "mirror_of": renumber.get(c.mirror_of, -1)}))
             start += n
         rows = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
         pose_clip = np.repeat(np.arange(len(keep), dtype=np.int32),
                               [c.poses.stop - c.poses.start for c in new_clips]) if keep else \
             np.zeros(0, dtype=np.int32)
-        config = BuildConfig(self.config.pose_rate, self.config.detector, self.config.annotation_dir,
-                             k, self.config.n_links, self.config.seed)
+        config = BuildConfig(**{**self.config.__dict__, "k": k})
         clustering = cluster_poses(self.pose_features[rows], k, n_links=config.n_links,
                                    groups=pose_clip, seed=config.seed)
         return Database(**{**self.__dict__, "clips": new_clips, "pose_clip": pose_clip,
                            "pose_frame": self.pose_frame[rows], "pose_actor": self.pose_actor[rows],
                            "pose_before_hit": self.pose_before_hit[rows],
                            "pose_points": self.pose_points[rows], "pose_features": self.pose_features[rows],
-                           "clustering": clustering, "config": config, "reclustered": True, "subset": True})
+                           "clustering": clustering, "base_clustering": None, "config": config,
+                           "reclustered": True, "subset": True})
 
 
 # ----------------------------------------------------------------------------- assembly
@@ -656,17 +703,47 @@ def assemble(takes: Sequence[TakeData], actors: Sequence[Actor], actor_of: Mappi
         n_poses += int(po[-1])
     width = 3 * len(POSE_POINTS)
     cat = (lambda parts, empty: np.concatenate(parts) if parts else empty)
-    pose_features_all = cat(feats, np.zeros((0, width), np.float32))
-    pose_clip_all = cat(pose_clip, np.zeros(0, np.int32))
+    rows = {"pose_clip": cat(pose_clip, np.zeros(0, np.int32)), "pose_frame": cat(pose_frame, np.zeros(0, np.int32)),
+            "pose_actor": cat(pose_actor, np.zeros(0, np.int32)), "pose_before_hit": cat(before_hit, np.zeros(0, bool)),
+            "pose_points": cat(points, np.zeros((0, len(POSE_POINTS), 3), np.float32)),
+            "pose_features": cat(feats, np.zeros((0, width), np.float32))}
     if clustering is None:
-        if len(pose_features_all) == 0:
+        if len(rows["pose_features"]) == 0:
             raise DatabaseError("no strike clips found: nothing to cluster")
-        clustering = cluster_poses(pose_features_all, config.k, n_links=config.n_links,
-                                   groups=pose_clip_all, seed=config.seed)
-    return Database(list(actors), clips, pose_clip_all, cat(pose_frame, np.zeros(0, np.int32)),
-                    cat(pose_actor, np.zeros(0, np.int32)), cat(before_hit, np.zeros(0, bool)),
-                    cat(points, np.zeros((0, len(POSE_POINTS), 3), np.float32)), pose_features_all,
-                    clustering, config, list(takes))
+        clustering = cluster_poses(rows["pose_features"], config.k, n_links=config.n_links,
+                                   groups=rows["pose_clip"], seed=config.seed)
+    base = None
+    if config.mirror and clips:
+        clips, rows, base, clustering = clips + mirrored_clips(clips, n_poses), mirrored_rows(rows, len(clips)), \
+            clustering, mirror_clustering(clustering, n_poses)
+    return Database(list(actors), clips, rows["pose_clip"], rows["pose_frame"], rows["pose_actor"],
+                    rows["pose_before_hit"], rows["pose_points"], rows["pose_features"],
+                    clustering, config, list(takes), base_clustering=base)
+
+
+def mirrored_clips(clips: Sequence[Clip], n_poses: int) -> list[Clip]:
+    """The mirror image of every clip (:mod:`vrfighter.motion.mirror`), numbered after them, its
+    pose rows ``n_poses`` after the original's, named ``<clip name>~mirror`` with the kind of the
+    other side."""
+    out = []
+    for c in clips:
+        traj = mirror_vectors(c.trajectory).astype(np.float64)
+        name = c.name.replace(f":{c.kind}@", f":{mirrored_kind(c.kind)}@", 1) + "~mirror"
+        out.append(Clip(len(clips) + c.index, name, c.take, c.actor, mirrored_kind(c.kind), c.start, c.hit_frame,
+                        c.stop, c.fps, c.source, c.score, mirror_mi(c.mi), traj, mirror_box(c.box),
+                        mirror_vectors(c.root_position).astype(np.float64), -np.asarray(c.root_yaw),
+                        mirror_vectors(c.origin).astype(np.float64), mirror_frames(c.axes),
+                        slice(c.poses.start + n_poses, c.poses.stop + n_poses), True, c.index))
+    return out
+
+
+def mirrored_rows(rows: Mapping[str, np.ndarray], n_clips: int) -> dict[str, np.ndarray]:
+    """The pose rows followed by their mirrors (row ``r + N`` mirrors row ``r``; clip ``c``'s
+    mirror is clip ``c + n_clips``): points and features mirrored, the rest copied."""
+    mirror = {"pose_clip": rows["pose_clip"] + n_clips,
+              "pose_points": mirror_points(rows["pose_points"]).astype(np.float32),
+              "pose_features": mirror_features(rows["pose_features"]).astype(np.float32)}
+    return {k: np.concatenate([v, mirror.get(k, v)]).astype(v.dtype) for k, v in rows.items()}
 
 
 @dataclass
@@ -689,7 +766,7 @@ def build_database(data_dir: str | Path, *, annotation_dir: str | Path | None = 
                    previous: Previous | None = None, progress: Progress | None = None,
                    k: int | None = None, n_links: int = DEFAULT_LINKS, seed: int = 0,
                    pose_rate: float = POSE_RATE_HZ, detector: DetectorParams | None = None,
-                   takes: Iterable[str] | None = None) -> Database:
+                   takes: Iterable[str] | None = None, mirror: bool = True) -> Database:
     """Build the database of the takes under ``data_dir``.
 
     - ``annotation_dir``: where annotation sidecars mirror the data directory (see
@@ -700,7 +777,9 @@ def build_database(data_dir: str | Path, *, annotation_dir: str | Path | None = 
     - ``progress``: ``progress(done, total, what)``;
     - ``k`` (clusters; None: :func:`vrfighter.motion.clustering.default_k`), ``n_links``, ``seed``: the
       clustering; ``pose_rate``: search poses per second of clip; ``detector``: segmentation
-      thresholds; ``takes``: only these relative paths (default: every take).
+      thresholds; ``takes``: only these relative paths (default: every take); ``mirror``: also
+      every clip mirrored (:mod:`vrfighter.motion.mirror`; :meth:`Database.without_mirrors`
+      drops them from a built database).
 
     Raises :class:`DatabaseError` for a bad annotation sidecar or when no clip is found.
     """
@@ -709,7 +788,7 @@ def build_database(data_dir: str | Path, *, annotation_dir: str | Path | None = 
     if not data_dir.is_dir():
         raise DatabaseError(f"data directory does not exist: {data_dir}")
     config = BuildConfig(float(pose_rate), detector, None if annotation_dir is None else str(annotation_dir),
-                         k, int(n_links), int(seed))
+                         k, int(n_links), int(seed), bool(mirror))
     found, left_out = discover_takes(data_dir, annotation_dir)
     if takes is not None:
         wanted = {PurePosixPath(str(t).replace("\\", "/")).as_posix() for t in takes}

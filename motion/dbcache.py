@@ -130,7 +130,7 @@ def cache_arrays(db: Database) -> dict[str, np.ndarray]:
     for k, parts in per_field.items():
         flat = [a.ravel() for a in parts]
         arrays[f"take.{k}"] = np.concatenate(flat) if flat else np.zeros(0)
-    c = db.clustering
+    c = db.base_clustering if db.base_clustering is not None else db.clustering  # the captured rows (mirrors are derived)
     for k in _CLUSTER_ARRAYS:
         arrays[f"clustering.{k}"] = np.asarray(getattr(c, k))
     config = db.config

@@ -103,7 +103,7 @@ def test_trajectories_are_the_captured_hit_point_in_the_start_root_frame(db, moc
     checked = 0
     for take in ("cmu-mocap/bvh/135_04.bvh", "hdm05/asf_amc/HDM_bk_kickLFront1Reps_010_120.amc",
                  "assimp-boxing-toes/Boxing_Toes.bvh"):
-        clips = [c for c in db.clips if c.take == take]
+        clips = [c for c in db.clips if c.take == take and not c.mirrored]
         assert clips, take
         actor = db.actors[clips[0].actor]
         motion = load_motion(mocap_dir / take)
@@ -184,7 +184,8 @@ def test_pose_points_are_what_the_search_decodes_for_the_actor(db):
 
 def test_clustering_of_all_poses(db):
     c = db.clustering
-    assert c.k == default_k(db.n_poses) and c.n_poses == db.n_poses and c.converged
+    # the captured poses clustered with the default k, then mirrored (tests/test_mirror.py)
+    assert c.k == 2 * default_k(db.n_poses // 2) and c.n_poses == db.n_poses and c.converged
     assert sorted(np.concatenate([c.members(i) for i in range(c.k)]).tolist()) == list(range(db.n_poses))
     valid = c.links >= 0
     assert valid[:, 0].all()
@@ -223,11 +224,12 @@ def test_queries_subsets_and_reclustering(db):
 
 def test_info_has_exactly_the_issue_fields(db):
     info = db.info()
-    assert set(info) == {"clips", "actors", "kinds", "poses", "clusters", "build_seconds"}
+    assert set(info) == {"clips", "mirrored_clips", "actors", "kinds", "poses", "clusters", "build_seconds"}
     assert info["clips"] == len(db.clips) and info["poses"] == db.n_poses
     assert set(info["kinds"]) == set(KINDS) and sum(info["kinds"].values()) == info["clips"]
     assert sum(a["clips"] for a in info["actors"]) == info["clips"]
-    assert all(set(a) == {"name", "height_m", "clips"} for a in info["actors"])
+    assert all(set(a) == {"name", "height_m", "clips", "mirrored_clips"} for a in info["actors"])
+    assert sum(a["mirrored_clips"] for a in info["actors"]) == info["mirrored_clips"] == db.n_mirrored
     assert 0 < info["build_seconds"] < 60
 
 
