@@ -1,23 +1,23 @@
-"""Retrieval (issue 5): the search's time beside the paper's, how it grows, what the fast path gives up.
+"""Retrieval (issues 5, 20): the search's time beside the paper's, and its regret at 1x, 10x, 100x.
 
-On the real database (every take of the data directory), one fixed random request set
-(:func:`request_set`: a character of the library, a limb, a guard or in-clip current pose, a
-head-height target in front of the fighter):
+On the real database (every take of the data directory, every clip also mirrored), one fixed
+random request set (:func:`request_set`: a character of the library, a limb, a guard or in-clip
+current pose, a head-height target in front of the fighter):
 
-- the paper's two tables: median search time against the number of clips (15, 30, 45, 60, all;
-  stratified by kind, re-clustered with the default k) and against the number of clusters (10,
-  50, 100, 200, 1000; every clip), beside the paper's seconds (75 clips: 0.54 s; 15: 0.34 s;
-  clusters 10 -> 5.68 s, 50 -> 1.24, 100 -> 0.54, 200 -> 1.56, 1000 -> 4.87);
-- fast against exhaustive: median times, their ratio and the agreement (same clip, or a score
-  within 5 % of the exhaustive one); how often the fallback was taken;
-- the score balance: over the candidates of the searches, the mean weighted pose term over the
-  mean weighted constraint term (the paper: pose distances about 30 times the constraint ones);
-- **synthetic** databases 10x and 100x larger (:func:`synthetic_database`: every clip replicated
-  with perturbed poses and hit trajectories, clustered hierarchically): search time, agreement
-  on a smaller request set, and the time to prepare them. Labelled ``synthetic`` in every name.
+- the paper's table: median search time against the number of clips (15, 30, 45, 60, all),
+  beside the paper's seconds (75 clips: 0.54 s; 15: 0.34 s). (The paper's second table, time
+  against the number of clusters, no longer applies: the fast search scores groups of poses
+  best-first by a bound, :mod:`vrfighter.motion.bounds`, not clusters);
+- fast against exhaustive, in the same run: times and the **regret** (:func:`regret`: the fast
+  selection's score minus the exhaustive best, relative to the best): the share of requests
+  within 1 % (goal >= 99 %) and the worst; the **fallback** rate (no hit box holds the
+  target) within the character's reach and out of it (goal within reach <= 5 %);
+- **synthetic** databases 10x and 100x larger built from distinct variations of every clip
+  (:func:`synthetic_database`: time warps, amplitude changes, copies retargeted to actors of
+  other sizes, plus capture noise): p50/p90 search time (goal p90 <= 8 ms at 100x), regret,
+  fallback, the time to make them (cold) and prepare the search, memory. Labelled ``synthetic``.
 
-Goals (issue 5, medians on the 2-core machine): real database <= 2 ms per search, 100x
-synthetic <= 8 ms, agreement >= 95 %.
+The machine is shared: times are wall-clock medians and include waiting for a core.
 """
 
 from __future__ import annotations
@@ -29,7 +29,6 @@ from pathlib import Path
 
 import numpy as np
 
-from vrfighter.motion.clustering import Clustering, kmeans, members_index, similar_poses
 from vrfighter.motion.database import Database
 from vrfighter.motion.retrieval import LIMBS, Request, Retriever, Selection
 
@@ -92,6 +91,11 @@ def timed_searches(retriever: Retriever, queries, repeats: int, source: Database
     selections."""
     times, selections = [], []
     for q in queries:
+        if repeats <= 0:  # one run, no warm-up (the slow exhaustive reference on big databases)
+            runs = [run_query(retriever, q, exhaustive=exhaustive, source=source)]
+            times.append(runs[0].search_ms)
+            selections.append(runs[0])
+            continue
         run_query(retriever, q, exhaustive=exhaustive, source=source)
         runs = [run_query(retriever, q, exhaustive=exhaustive, source=source) for _ in range(repeats)]
         times.append(statistics.median(s.search_ms for s in runs))
@@ -121,69 +125,117 @@ def stratified_clips(db: Database, count: int, seed: int = 0) -> list[int]:
     return sorted(chosen)
 
 
-def synthetic_database(db: Database, factor: int, *, seed: int = 0, pose_noise: float = 0.005,
-                       trajectory_noise: float = 0.005) -> Database:
-    """A **synthetic** database ``factor`` times larger: every clip replicated (copy 0 is the
-    original, copy r is named ``<clip>~r``), each copy's pose clouds, features and hit
-    trajectory perturbed (Gaussian, ``pose_noise`` and ``trajectory_noise`` m per coordinate,
-    about a capture's noise), the box recomputed. The representation clips are shared. Clustered hierarchically: each cluster of ``db`` split by k-means into clusters
-    of about the real database's size, similar-pose links searched within the original cluster
-    (a full k-means and all-pairs links on 450k poses would take hours)."""
+VARIATIONS = ("time_warp", "amplitude", "retargeted")
+"""The kinds of synthetic copy, in turn: copy r is ``VARIATIONS[(r - 1) % 3]``."""
+
+
+def _scaled_actors(db: Database, scales) -> list:
+    """Per scale, every actor of ``db`` retargeted to a body ``scale`` times its size (its
+    skeleton's metres per unit scaled: every bone, so the normalized clips replay on it as the
+    original scaled)."""
+    from dataclasses import replace
+
+    from vrfighter.motion.database import make_actor
+
+    out = []
+    for s in scales:
+        for a in db.actors:
+            skeleton = replace(a.skeleton, scale_to_m=a.skeleton.scale_to_m * float(s))
+            out.append(make_actor(f"{a.name}*{s:.3f}", skeleton, a.takes, a.reference))
+    return out
+
+
+def _warp(values: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """``values (F, ...)`` linearly interpolated at fractional frames ``at (M,)``."""
+    lo = np.clip(np.floor(at).astype(np.int64), 0, len(values) - 1)
+    hi = np.minimum(lo + 1, len(values) - 1)
+    t = (at - lo).reshape((-1,) + (1,) * (values.ndim - 1))
+    return values[lo] * (1.0 - t) + values[hi] * t
+
+
+def synthetic_database(db: Database, factor: int, *, seed: int = 0, noise: float = 0.003) -> Database:
+    """A **synthetic** database ``factor`` times larger, built from *distinct* variations of
+    every clip (copy 0 is the original; copy r, named ``<clip>~r``, is, in turn):
+
+    - ``time_warp``: the clip replayed on a non-uniform clock ``t' = T (t / T)^gamma``, gamma in
+      [0.75, 1.33] (the approach slower or faster, the hit at another frame): hit trajectory,
+      root path and pose clouds interpolated at the warped frames;
+    - ``amplitude``: the strike's excursion from its first pose scaled by a in [0.8, 1.2] (a
+      shorter or longer strike: pose clouds and hit trajectory about their first frame);
+    - ``retargeted``: the clip performed by the actor scaled by s in [0.85, 1.18] (a new actor of
+      that size, :func:`_scaled_actors`; clouds, trajectory and root path scaled);
+
+    each with Gaussian noise of ``noise`` m on clouds and trajectory, the box recomputed. The
+    representation clips (time-warped ones re-sampled) are shared otherwise. The clustering is
+    the original's labels repeated (the search does not use it). Marked ``subset``."""
+    from vrfighter.motion.clustering import Clustering
     from vrfighter.motion.database import Clip
 
     rng = np.random.default_rng(seed)
-    n = db.n_poses
-    clips, offsets = [], 0
-    for r in range(factor):
+    n_scales = max(1, min(8, (factor - 1 + 2) // 3))
+    scales = np.linspace(0.85, 1.18, n_scales)
+    scaled = _scaled_actors(db, scales) if factor > 1 else []
+    actors = list(db.actors) + scaled
+    n_actors = len(db.actors)
+    clips: list = list(db.clips)
+    parts = {k: [getattr(db, k)] for k in ("pose_clip", "pose_frame", "pose_actor", "pose_before_hit",
+                                          "pose_points", "pose_features")}
+    offset = db.n_poses
+    for r in range(1, factor):
+        variation = VARIATIONS[(r - 1) % 3]
         for c in db.clips:
-            traj = c.trajectory
-            if r:
-                traj = traj + rng.normal(0.0, trajectory_noise, traj.shape)
-            box = np.stack([traj.min(axis=0), traj.max(axis=0)])
-            size = c.poses.stop - c.poses.start
-            clips.append(Clip(**{**c.__dict__, "index": len(clips), "name": f"{c.name}~{r}" if r else c.name,
-                                 "trajectory": traj, "box": box,
-                                 "poses": slice(offsets + c.poses.start, offsets + c.poses.start + size)}))
-        offsets += n
-
-    def tile(a):
-        return np.concatenate([a] * factor)
-
-    points = tile(db.pose_points).astype(np.float32)
-    features = tile(db.pose_features).astype(np.float32)
-    points[n:] += rng.normal(0.0, pose_noise, points[n:].shape).astype(np.float32)
-    features[n:] += rng.normal(0.0, pose_noise, features[n:].shape).astype(np.float32)
-    pose_clip = np.concatenate([db.pose_clip + r * len(db.clips) for r in range(factor)]).astype(np.int32)
-    clustering = _hierarchical_clustering(db.clustering, features, pose_clip, factor, n, db.config.n_links)
-    return Database(**{**db.__dict__, "clips": clips, "pose_clip": pose_clip, "pose_frame": tile(db.pose_frame),
-                       "pose_actor": tile(db.pose_actor), "pose_before_hit": tile(db.pose_before_hit),
-                       "pose_points": points, "pose_features": features, "clustering": clustering,
-                       "subset": True, "data_dir": f"synthetic {factor}x of {db.data_dir}"})
-
-
-def _hierarchical_clustering(base: Clustering, features: np.ndarray, pose_clip: np.ndarray, factor: int,
-                             n: int, n_links: int) -> Clustering:
-    """Each cluster of ``base`` (over the first ``n`` rows) with all its copies, split by k-means
-    into clusters of about the base's mean size; links within the base cluster."""
-    per_cluster = max(1.0, n / base.k)
-    labels = np.empty(len(features), dtype=np.int32)
-    links = np.full((len(features), n_links), -1, dtype=np.int32)
-    link_d = np.full((len(features), n_links), np.inf, dtype=np.float32)
-    centroids = []
-    for c in range(base.k):
-        rows = np.concatenate([base.members(c) + r * n for r in range(factor)])
-        if len(rows) == 0:
-            continue
-        k = max(1, int(round(len(rows) / per_cluster)))
-        result = kmeans(features[rows], k, seed=c, max_iter=25)
-        labels[rows] = result.labels + len(centroids)
-        centroids.extend(result.centroids)
-        index, dist = similar_poses(features[rows], n_links, pose_clip[rows])
-        links[rows] = np.where(index >= 0, rows[np.maximum(index, 0)], -1)
-        link_d[rows] = dist
-    centroids = np.array(centroids, dtype=np.float32)
-    order, offsets = members_index(labels, len(centroids))
-    return Clustering(centroids, labels, order, offsets, links, link_d, 0, True, 0.0, base.seed)
+            rows = np.arange(c.poses.start, c.poses.stop)
+            frames = db.pose_frame[rows].astype(np.float64)
+            points = db.pose_points[rows].astype(np.float64)
+            feats = db.pose_features[rows].astype(np.float64)
+            traj, root, yaw, mi, hit, actor = c.trajectory, c.root_position, c.root_yaw, c.mi, c.hit_index, c.actor
+            if variation == "time_warp":
+                gamma = float(np.exp(rng.uniform(np.log(0.75), np.log(1.33))))
+                span = max(c.n_frames - 1, 1)
+                at = span * (np.arange(c.n_frames) / span) ** gamma          # new frame -> old frame
+                traj, root, yaw = _warp(traj, at), _warp(root, at), _warp(yaw, at)
+                mi = mi.frames(np.round(at).astype(np.int64))
+                hit = int(np.clip(np.round(span * (hit / span) ** (1.0 / gamma)), 0, c.n_frames - 1))
+                old = at[frames.astype(np.int64)]                          # each row's old frame
+                stride = frames[1] - frames[0] if len(frames) > 1 else 1.0
+                points, feats = _warp(points, old / stride), _warp(feats, old / stride)
+            elif variation == "amplitude":
+                a = float(rng.uniform(0.8, 1.2))
+                points = points[:1] + a * (points - points[:1])
+                feats = feats[:1] + a * (feats - feats[:1])
+                traj = traj[:1] + a * (traj - traj[:1])
+            else:
+                k = int(rng.integers(len(scales)))
+                s = float(scales[k])
+                points, traj, root = points * s, traj * s, root * s
+                actor = n_actors + k * n_actors + c.actor
+            points = points + rng.normal(0.0, noise, points.shape)
+            traj = traj + rng.normal(0.0, noise, traj.shape)
+            before = frames <= hit
+            clips.append(Clip(**{**c.__dict__, "index": len(clips), "name": f"{c.name}~{r}", "actor": actor,
+                                 "hit_frame": c.start + hit, "mi": mi, "trajectory": traj,
+                                 "box": np.stack([traj.min(axis=0), traj.max(axis=0)]),
+                                 "root_position": root, "root_yaw": yaw,
+                                 "poses": slice(offset, offset + len(rows))}))
+            parts["pose_clip"].append(np.full(len(rows), len(clips) - 1, np.int32))
+            parts["pose_frame"].append(db.pose_frame[rows])
+            parts["pose_actor"].append(np.full(len(rows), actor, np.int32))
+            parts["pose_before_hit"].append(before)
+            parts["pose_points"].append(points.astype(np.float32))
+            parts["pose_features"].append(feats.astype(np.float32))
+            offset += len(rows)
+    arrays = {k: np.concatenate(v) for k, v in parts.items()}
+    base = db.clustering
+    labels = np.tile(base.labels, factor)
+    order = np.argsort(labels, kind="stable").astype(np.int32)
+    offsets = np.zeros(base.k + 1, dtype=np.int64)
+    np.cumsum(np.bincount(labels, minlength=base.k), out=offsets[1:])
+    links = np.full((len(labels), base.links.shape[1]), -1, dtype=np.int32)
+    clustering = Clustering(base.centroids, labels, order, offsets, links,
+                            np.full(links.shape, np.inf, np.float32), 0, True, 0.0, base.seed)
+    return Database(**{**db.__dict__, "actors": actors, "clips": clips, **arrays, "clustering": clustering,
+                       "base_clustering": None, "subset": True,
+                       "data_dir": f"synthetic {factor}x of {db.data_dir}"})
 
 
 # ----------------------------------------------------------------------------- the figures
@@ -192,8 +244,56 @@ def _median(values) -> float:
     return float(statistics.median(values)) if values else float("nan")
 
 
+def regret(selected: Selection, reference: Selection) -> float:
+    """The issue's regret: ``(selected score - best score) / best score``, the best being the
+    exhaustive search's (same request, same run)."""
+    return (selected.score - reference.score) / abs(reference.score) if reference.score else 0.0
+
+
+def regret_figures(name: str, label: str, fast, reference, reach) -> list[Figure]:
+    """Share of requests with regret <= 1 % (goal >= 99 %), the worst regret, and the
+    fallback rates (no hit box holds the target) within and out of the character's reach
+    (:meth:`~vrfighter.motion.retrieval.Retriever.within_reach`; goal within reach <= 5 %)."""
+    values = np.array([regret(f, e) for f, e in zip(fast, reference)])
+    reach = np.asarray(reach, dtype=bool)
+    fb = np.array([f.fallback for f in fast])
+    inside = f"{100 * fb[reach].mean():.1f} %" if reach.any() else "n/a"
+    outside = f"{100 * fb[~reach].mean():.1f} %" if (~reach).any() else "n/a"
+    return [
+        Figure(f"{name}_regret_within_1pct", 100.0 * float(np.mean(values <= 0.01)), "%",
+               f"{label}: requests whose selection scores within 1 % of the exhaustive best (goal >= 99 %)"),
+        Figure(f"{name}_regret_worst", 100.0 * float(values.max()), "%", f"{label}: worst regret"),
+        Figure(f"{name}_fallback_within_reach", 100.0 * float(fb[reach].mean()) if reach.any() else None, "%",
+               f"{label}: fallback within reach ({int(reach.sum())} requests; goal <= 5 %); "
+               f"out of reach {outside} ({int((~reach).sum())} requests)"),
+    ]
+
+
+def _rss_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def search_memory_mb(retriever: Retriever) -> float:
+    """The arrays the search keeps beside the database's own (MB): the retriever's NumPy
+    arrays and those of its groups and cloud indexes."""
+    seen, total = set(), 0
+
+    def add(obj):
+        nonlocal total
+        for v in vars(obj).values():
+            if isinstance(v, np.ndarray) and id(v) not in seen and v.base is None:
+                seen.add(id(v))
+                total += v.nbytes
+
+    for obj in (retriever, retriever.groups, retriever.points, retriever.centres):
+        add(obj)
+    return total / 1e6
+
+
 def run(data_dir: Path, quick: bool = False) -> list[Figure]:
-    """Measure and return the figures (milliseconds per search, medians; ratios; counts)."""
+    """Measure and return the figures (milliseconds per search; regrets; rates; seconds; MB)."""
     from vrfighter.calibration.library import CHARACTERS_FILE
     from vrfighter.motion.characters import load_characters
     from vrfighter.motion.database import discover_takes
@@ -204,33 +304,43 @@ def run(data_dir: Path, quick: bool = False) -> list[Figure]:
     if not takes:
         return [Figure("retrieval_search_ms", None, "ms", f"no takes under {data_dir}")]
     characters = load_characters(CHARACTERS_FILE)
+    started = time.perf_counter()
     db = open_database(data_dir, default_cache_path(Path(data_dir)), write_errors="warn")
+    load_s = time.perf_counter() - started
     n_requests = 40 if quick else 200
     repeats = 1 if quick else 3
     queries = request_set(db, characters, n_requests)
     figures: list[Figure] = []
 
     # the real database: fast against exhaustive
+    started = time.perf_counter()
     retriever = Retriever(db, characters)
+    prepare_s = time.perf_counter() - started
     fast_ms, fast = timed_searches(retriever, queries, repeats)
     exh_ms, exh = timed_searches(retriever, queries, repeats, exhaustive=True)
-    agreement = np.mean([agrees(f, e) for f, e in zip(fast, exh)])
+    reach = [within(retriever, q) for q in queries]
     stages = {k: _median([s.stages_ms[k] for s in fast]) for k in fast[0].stages_ms}
-    info = f"{len(db.clips)} clips, {db.n_poses} poses, {db.clustering.k} clusters, {len(db.actors)} actors"
+    info = (f"{len(db.clips)} clips ({db.n_mirrored} mirrored), {db.n_poses} poses, {len(db.actors)} actors, "
+            f"{retriever.groups.n} groups")
     figures += [
         Figure("retrieval_search_ms", _median(fast_ms), "ms", f"fast search, real database ({info}), median of "
                f"{n_requests} requests (goal <= 2 ms; paper 540 ms for 75 clips)"),
         Figure("retrieval_search_p90_ms", float(np.percentile(fast_ms, 90)), "ms", "90th percentile"),
         Figure("retrieval_exhaustive_ms", _median(exh_ms), "ms", "exhaustive reference, same requests"),
         Figure("retrieval_exhaustive_ratio", _median(exh_ms) / _median(fast_ms), "x", "exhaustive / fast time"),
-        Figure("retrieval_agreement", 100.0 * agreement, "%", "fast = exhaustive clip, or score within 5 % "
-               "(goal >= 95 %)"),
-        Figure("retrieval_score_excess", 100.0 * _median([(f.score - e.score) / e.score for f, e in zip(fast, exh)]),
-               "%", "median (fast - exhaustive) / exhaustive score"),
+        Figure("retrieval_agreement", 100.0 * np.mean([agrees(f, e) for f, e in zip(fast, exh)]), "%",
+               "fast = exhaustive clip, or score within 5 % (the old measure)"),
+        *regret_figures("retrieval", "real", fast, exh, reach),
         Figure("retrieval_fallback", 100.0 * np.mean([s.fallback for s in fast]), "%",
-               "requests no hit box could serve (fallback)"),
+               "all requests no hit box could serve (fallback)"),
+        Figure("retrieval_mirrored_selected", 100.0 * np.mean([s.mirrored for s in fast]), "%",
+               "selections of a mirrored clip"),
         Figure("retrieval_stages_ms", sum(stages.values()), "ms",
                "median per stage: " + ", ".join(f"{k} {v:.3f}" for k, v in stages.items())),
+        Figure("retrieval_load_s", load_s, "s", f"real database opened ({db.cache_status or 'built'}); "
+               f"Retriever {prepare_s:.2f} s"),
+        Figure("retrieval_search_memory_mb", search_memory_mb(retriever), "MB",
+               f"search arrays beside the database's (pose rows {db.pose_points.nbytes / 1e6:.1f} MB)"),
     ]
     figures += _balance(retriever, exh)
 
@@ -247,45 +357,43 @@ def run(data_dir: Path, quick: bool = False) -> list[Figure]:
         figures.append(Figure(f"retrieval_clips_{'all' if whole else count}_ms", _median(ms), "ms",
                               f"{count} clips, {sub.n_poses} poses, {sub.clustering.k} clusters; {paper_text}"))
 
-    # the paper's table 2: against the number of clusters (every clip)
-    for k in CLUSTER_COUNTS:
-        ms, sel = timed_searches(Retriever(db.recluster(k), characters), queries, repeats)
-        agree_k = np.mean([agrees(f, e) for f, e in zip(sel, exh)])
-        figures.append(Figure(f"retrieval_clusters_{k}_ms", _median(ms), "ms",
-                              f"{k} clusters, {len(db.clips)} clips; agreement {100 * agree_k:.0f} %; "
-                              f"paper {PAPER_CLUSTERS_S[k]:.2f} s"))
-
     # synthetic databases
     for factor in (10, 100):
+        rss0 = _rss_mb()
         started = time.perf_counter()
         big = synthetic_database(db, factor)
         built = time.perf_counter() - started
         started = time.perf_counter()
         r = Retriever(big, characters)
         prepared = time.perf_counter() - started
-        few = queries[: (10 if quick else 40)]
+        few = queries[: (10 if quick else 100)]
         ms, sel = timed_searches(r, few, repeats, source=db)
-        ref_ms, ref = timed_searches(r, few, 1, source=db, exhaustive=True)
-        strict = np.mean([agrees(f, e) for f, e in zip(sel, ref)])
-        source = np.mean([same_source(f, e) or agrees(f, e) for f, e in zip(sel, ref)])
-        excess = _median([(f.score - e.score) / e.score for f, e in zip(sel, ref)])
+        ref_ms, ref = timed_searches(r, few, 0, source=db, exhaustive=True)
         goal = " (goal <= 8 ms)" if factor == 100 else ""
+        label = f"SYNTHETIC {factor}x"
         figures += [
             Figure(f"retrieval_synthetic_{factor}x_ms", _median(ms), "ms",
-                   f"SYNTHETIC {factor}x: {len(big.clips)} clips, {big.n_poses} poses, {big.clustering.k} "
-                   f"clusters, median of {len(few)} requests{goal}"),
+                   f"{label}: {len(big.clips)} clips, {big.n_poses} poses, {len(big.actors)} actors, "
+                   f"{r.groups.n} groups, median of {len(few)} requests"),
             Figure(f"retrieval_synthetic_{factor}x_p90_ms", float(np.percentile(ms, 90)), "ms",
-                   f"SYNTHETIC {factor}x: 90th percentile"),
+                   f"{label}: 90th percentile{goal}; capped {100 * np.mean([s.capped for s in sel]):.0f} %"),
             Figure(f"retrieval_synthetic_{factor}x_exhaustive_ms", _median(ref_ms), "ms",
-                   f"SYNTHETIC {factor}x exhaustive ({_median(ref_ms) / _median(ms):.0f}x the fast time)"),
-            Figure(f"retrieval_synthetic_{factor}x_agreement", 100.0 * strict, "%",
-                   f"SYNTHETIC {factor}x: same clip or score within 5 %; {100 * source:.0f} % counting any "
-                   f"copy of the same clip; median score excess {100 * excess:.1f} %"),
+                   f"{label} exhaustive ({_median(ref_ms) / _median(ms):.0f}x the fast time)"),
+            *regret_figures(f"retrieval_synthetic_{factor}x", label, sel, ref, [within(r, q, db) for q in few]),
             Figure(f"retrieval_synthetic_{factor}x_prepare_s", built + prepared, "s",
-                   f"SYNTHETIC {factor}x: make + cluster {built:.1f} s, Retriever {prepared:.2f} s"),
+                   f"{label}: made {built:.1f} s (cold, not cached), Retriever {prepared:.2f} s"),
+            Figure(f"retrieval_synthetic_{factor}x_memory_mb", _rss_mb() - rss0, "MB",
+                   f"{label}: peak resident growth; search arrays {search_memory_mb(r):.0f} MB, pose rows "
+                   f"{(big.pose_points.nbytes + big.pose_features.nbytes) / 1e6:.0f} MB"),
         ]
         del big, r
     return figures
+
+
+def within(retriever: Retriever, q: Query, source: Database | None = None) -> bool:
+    """The query's target is within the character's reach (:meth:`Retriever.within_reach`)."""
+    clip = (source or retriever.db).clips[q.clip]
+    return retriever.within_reach(clip.mi, q.character, q.request, frame=q.frame)
 
 
 def same_source(fast: Selection, reference: Selection) -> bool:

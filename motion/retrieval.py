@@ -72,6 +72,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .alignment import kovar_align
+from .bounds import GroupBounds
 from .characters import Character, build_skeleton
 from .clustering import POSE_POINTS, reference_layout
 from .mirep import BodyLayout, MIClip, PoseDecoder, encode, layout_of, pack
@@ -93,8 +94,7 @@ STAGES = ("retarget", "normalize", "cluster", "pose_distance", "filter", "constr
           "select", "finish")
 """The stages timed in :attr:`Selection.stages_ms`, in order."""
 
-_FALLBACK_FIRST = 8  # the fast fallback scores these nearest clips first
-_COARSE = 24         # frames of each approach the fast path's pool is chosen with
+_FALLBACK_FIRST = 8  # the exhaustive fallback's d_cr: these nearest candidates first
 _CHUNK = 2048        # rows scored at once by the exhaustive search (memory)
 
 
@@ -186,23 +186,22 @@ class Weights:
 class SearchParams:
     """Settings of the search, fixed at start-up.
 
-    ``margin``: metres the hit boxes grow by in the filter. The fast path's pool: the clusters
-    nearest the current pose until ``pool_rows`` candidate poses are in, their similar poses, and
-    the poses of the ``near_clips`` clips whose hit trajectory passes nearest the target; it is
-    scored as the exhaustive search scores everything. When none passes the filter, the next
-    clusters up to ``widen_rows`` more poses.
-    ``fallback_clips``: when nothing passes the filter, the fast path scores at most this many
-    clips (nearest the target first); ``fallback_slack``: the candidates whose nearest approach
-    is within this (m) of the nearest of all compete on the score. ``max_target_distance``:
-    requests farther away are refused.
+    ``margin``: metres the hit boxes grow by in the filter. The fast path scores groups of
+    :data:`~vrfighter.motion.bounds.GROUP_ROWS` consecutive poses best-first by a lower bound of
+    their score (:mod:`vrfighter.motion.bounds`) and stops when the next bound, times ``1 +
+    tolerance``, reaches the best score found: its regret against the exhaustive search is then
+    at most ``tolerance`` (relative), unless it scored ``max_rows`` poses first (a cap on the
+    time; the Selection says ``capped``). ``first_groups``: groups scored in the first batch
+    (batches then double). ``fallback_slack``: when nothing passes the filter, the candidates
+    whose nearest approach is within this (m) of the nearest of all compete on the score.
+    ``max_target_distance``: requests farther away are refused.
     """
 
     weights: Weights = Weights()
     margin: float = 0.10
-    pool_rows: int = 192
-    near_clips: int = 6
-    widen_rows: int = 1024
-    fallback_clips: int = 64
+    tolerance: float = 0.002
+    first_groups: int = 64
+    max_rows: int = 4000
     fallback_slack: float = 0.05
     max_target_distance: float = MAX_TARGET_DISTANCE_M
 
@@ -254,6 +253,7 @@ class Selection:
     candidates, best first. ``fallback``: no candidate passed the bounding-box filter (then
     ``reason`` says so and the clip is the one whose hit point comes nearest the target).
     ``candidates``: poses scored; ``clusters_probed``; ``stages_ms`` and ``search_ms`` (wall time of the whole call).
+    ``mirrored``: the clip is the mirror image of a captured one (:mod:`vrfighter.motion.mirror`).
     """
 
     method: str
@@ -287,6 +287,8 @@ class Selection:
     clusters_probed: int
     stages_ms: Mapping[str, float]
     search_ms: float
+    mirrored: bool = False
+    capped: bool = False
 
     @property
     def hit_error(self) -> float:
@@ -300,7 +302,7 @@ class Selection:
 
         return {
             "clip": self.clip, "actor": self.actor, "kind": self.kind, "limb": self.request.limb,
-            "take": self.take, "clip_index": self.clip_index,
+            "take": self.take, "clip_index": self.clip_index, "mirrored": bool(self.mirrored),
             "start_frame": self.start_frame, "hit_frame": self.hit_frame,
             "clip_hit_frame": self.clip_hit_frame,
             "score": r(self.score), "pose_distance": r(self.pose_distance),
@@ -402,9 +404,20 @@ class CloudIndex:
         flat, own = (self.flat, self.own) if rows is None else (self.flat[rows], self.own[rows])
         if len(q) == 1 or which is None:
             return flat @ lifted[0], fixed[0], plain[0], own
-        # every row against every query in one product, then each row's own query
-        every = (flat @ lifted.transpose(1, 0, 2).reshape(3 * self.p, -1)).reshape(len(flat), len(q), 3)
-        return every[np.arange(len(flat)), which], fixed[which], plain[which], own
+        # each row against its own query: rows grouped by query, one product per query
+        which = np.asarray(which)
+        sums = np.empty((len(flat), 3))
+        if np.all(which[1:] >= which[:-1]):  # sorted by query (the search's groups): slices, no gather
+            edges = np.flatnonzero(np.concatenate(([True], which[1:] != which[:-1], [True])))
+            for a, b in zip(edges[:-1].tolist(), edges[1:].tolist()):
+                sums[a:b] = flat[a:b] @ lifted[which[a]]
+        else:
+            order = np.argsort(which, kind="stable")
+            cuts = np.flatnonzero(np.diff(which[order])) + 1
+            for part in np.split(order, cuts):
+                if len(part):
+                    sums[part] = flat[part] @ lifted[which[part[0]]]
+        return sums, fixed[which], plain[which], own
 
     def distances(self, queries: np.ndarray, rows=None, which=None) -> np.ndarray:
         """Kovar-Gleicher distance (m^2) of every cloud (or ``rows``) to its query
@@ -506,6 +519,48 @@ class _Current:
         return body.local(self.row, self.n_spine, self.n_neck, self.facing)
 
 
+def _proportional_bodies(bodies: Sequence[_Body]) -> list[tuple[int, float]]:
+    """Per body ``(base, scale)``: an earlier body of which it is an exact scaled copy (its
+    clouds are the base's times ``scale``; checked on a bent and turned test pose to 1e-6
+    m), else itself and 1. Decoding the current pose onto the base then serves both (actors of
+    one performer retargeted to other sizes)."""
+    out: list[tuple[int, float]] = []
+    signatures: list[np.ndarray] = []
+    rng = np.random.default_rng(0)
+    rows = None
+    for i, body in enumerate(bodies):
+        lay = body.layout
+        if rows is None:
+            probe = _probe_pose(rng)
+            rows = pack(probe)[0].tolist(), probe.spine.shape[1], probe.neck.shape[1], _root_axes(pack(probe)[0][3:12])
+        cloud = np.array(body.local(*rows))
+        found = (i, 1.0)
+        for j, (base, _) in enumerate(out):
+            if base != j:
+                continue
+            scale = lay.leg_scale / bodies[j].layout.leg_scale
+            if np.abs(cloud - scale * signatures[j]).max() < 1e-6:
+                found = (j, float(scale))
+                break
+        out.append(found)
+        signatures.append(cloud)
+    return out
+
+
+def _probe_pose(rng: np.random.Generator) -> MIClip:
+    """A one-frame representation pose with every limb bent and turned (for
+    :func:`_proportional_bodies`; upright pelvis, spine and neck straight up)."""
+    eye = np.eye(3)[None]
+    limb = rng.normal(0.0, 0.4, (1, 4, 3)) + np.array([[0, -0.7, 0.1]])
+    sided = rng.normal(0.0, 1.0, (1, 2, 3))
+    sided /= np.linalg.norm(sided, axis=-1, keepdims=True)
+    up = np.array([[[0.0, 0.5, 0.02], [0.0, 1.0, 0.05]]])
+    return MIClip(root=np.array([[0.1, 1.0, 0.2]]), pelvis=eye.copy(), chest=eye.copy(),
+                  spine=np.concatenate([np.zeros((1, 1, 3)), up], axis=1), neck=np.concatenate([np.zeros((1, 1, 3)), up], axis=1),
+                  clavicle=sided.copy(), limb_n=limb, swivel=rng.uniform(-1, 1, (1, 4)), hand=sided.copy(),
+                  foot=sided.copy(), toe=sided.copy(), head_top=np.array([[0.0, 1.0, 0.0]]), fps=30.0)
+
+
 # ----------------------------------------------------------------------------- the searcher
 
 @dataclass
@@ -582,40 +637,24 @@ class Retriever:
             self.approach[i, :len(part)] = part
             self.approach_box[i] = part.min(axis=0), part.max(axis=0)
         self.frame_index = np.arange(length)
-        # a coarse copy of each approach (_COARSE frames from the first to the hit) for the pool
-        self.coarse_frames = np.stack([np.round(np.linspace(0, c.hit_index, _COARSE)).astype(np.int64)
-                                       for c in clips])
-        self.coarse = np.stack([c.trajectory[f] for c, f in zip(clips, self.coarse_frames)]).astype(np.float32)
-        # per kind: its usable rows, grouped by cluster, and the centroids of the clusters holding any
-        labels = np.asarray(db.clustering.labels, dtype=np.int64)
-        k = db.clustering.k
-        centroids = np.asarray(db.clustering.centroids, dtype=np.float32)
-        self.kind_rows: dict[str, np.ndarray] = {}
-        self.kind_order: dict[str, np.ndarray] = {}
-        self.kind_offsets: dict[str, np.ndarray] = {}
-        self.kind_clusters: dict[str, np.ndarray] = {}
-        self.kind_index: dict[str, CloudIndex] = {}
-        for kind, i in kind_index.items():
-            rows = np.flatnonzero((self.row_kind == i) & self.row_usable)
-            counts = np.bincount(labels[rows], minlength=k)
-            offsets = np.zeros(k + 1, dtype=np.int64)
-            np.cumsum(counts, out=offsets[1:])
-            held = np.flatnonzero(counts > 0)
-            self.kind_rows[kind] = rows
-            self.kind_order[kind] = rows[np.argsort(labels[rows], kind="stable")]
-            self.kind_offsets[kind] = offsets
-            self.kind_clusters[kind] = held
-            self.kind_index[kind] = CloudIndex(centroids[held].reshape(len(held), centroids.shape[1] // 3, 3))
+        self.clip_hit = np.array([c.hit_index for c in clips], dtype=np.int64)
+        self.kind_rows = {kind: np.flatnonzero((self.row_kind == i) & self.row_usable)
+                          for kind, i in kind_index.items()}
         self.kind_clips = {kind: np.flatnonzero(self.clip_kind == i) for kind, i in kind_index.items()}
         self.clip_rows = [np.arange(c.poses.start, c.poses.stop)[self.row_usable[c.poses]] for c in clips]
-        # each pose's similar poses that are usable poses of the same kind (-1 for the others)
-        links = np.asarray(db.clustering.links, dtype=np.int64)
-        safe = np.maximum(links, 0)
-        self.kind_links = np.where((links >= 0) & self.row_usable[safe] & (self.row_kind[safe] == self.row_kind[:, None]),
-                                   links, -1)
+        # groups of consecutive poses with the bounds of their score (motion.bounds), their
+        # middle poses' clouds for the pose term, and per kind its (actor, groups) slices
+        self.groups = GroupBounds.build(pose_points=self.pose_points, pose_clip=self.pose_clip,
+                                        pose_frame=self.pose_frame, usable=self.row_usable, row_root=self.row_root,
+                                        clip_kind=self.clip_kind, clip_actor=self.clip_actor, boxes=self.boxes,
+                                        approach=self.approach, margin=self.params.margin)
+        self.centres = CloudIndex(self.pose_points[self.groups.centre])
+        self.kind_groups = {kind: [(a, sl) for (k, a), sl in sorted(self.groups.slices.items()) if k == i]
+                            for kind, i in kind_index.items()}
         self.points = CloudIndex(self.pose_points)
         self.reference = _Body(reference_layout())
         self.actor_bodies = [_Body(a.layout) for a in db.actors]
+        self.actor_scale = _proportional_bodies(self.actor_bodies)
         self.actor_chains = [dict(a.chain_lengths) for a in db.actors]
         self._characters: OrderedDict[Character, _Character] = OrderedDict()
         self._pack_cache: OrderedDict[int, tuple[MIClip, np.ndarray]] = OrderedDict()
@@ -669,6 +708,27 @@ class Retriever:
             return Request.make(*request, max_distance=self.params.max_target_distance)
         raise RequestError(f"request must be a Request or (limb, target), got {request!r}")
 
+    def reach(self, pose: MIClip, character: Character | str, request, *, frame: int = 0) -> tuple[float, float]:
+        """How far the request's target is for the character: ``(distance, limb length)`` in
+        metres, the distance from the striking limb's proximal joint (shoulder for a punch, hip
+        for a kick) of the current pose on the character to the target (fighter root frame),
+        and that limb's length (upper + lower segment). The target is **within reach** when
+        the distance is at most the length: the limb alone can touch it without a step."""
+        request = self._request(request)
+        char = self.character(character)
+        current = self._current(pose, frame)
+        side, limb = request.kind.split("_")
+        proximal = POSE_POINTS.index(f"{side}_{'shoulder' if limb == 'punch' else 'hip'}")
+        point = current.local(char.body)[proximal]
+        k = ("left_punch", "right_punch", "left_kick", "right_kick").index(request.kind)
+        layout = char.body.layout
+        return (math.dist(point, request.target), float(layout.limb_a[k] + layout.limb_b[k]))
+
+    def within_reach(self, pose: MIClip, character: Character | str, request, *, frame: int = 0) -> bool:
+        """The target is within reach of the striking limb (:meth:`reach`)."""
+        distance, length = self.reach(pose, character, request, frame=frame)
+        return distance <= length
+
     # ------------------------------------------------------------------ the searches
 
     def search(self, pose: MIClip, character: Character | str, request, *, frame: int = 0) -> Selection:
@@ -704,16 +764,16 @@ class Retriever:
         constraints = scale[:, None] * np.array(request.target)[None, :]
         lap("normalize")
         search = _Search(self, current, constraints, lap, exhaustive)
-        pool = None
+        probed = 0
         if exhaustive:
             rows = self.kind_rows[kind]
             for a in range(0, len(rows), _CHUNK):
                 search.evaluate(rows[a:a + _CHUNK])
         else:
-            pool = self._fast(kind, search, current, lap)
+            probed = self._fast(kind, search)
         fallback = not search.any_passed()
         if fallback:
-            self._fallback(kind, search, exhaustive)
+            probed += self._fallback(kind, search, exhaustive)
         scored = search.result()
         w = self.params.weights
         score = w.pose * scored.d_qr + w.constraint * scored.d_cr
@@ -728,62 +788,111 @@ class Retriever:
             if passing.any() else (math.nan, math.nan)
         lap("select")
         return self._finish(request, char, current, scored, pick, score, constraints, per_actor, fallback,
-                            mean_terms, pool, exhaustive, lap, stages, started)
+                            mean_terms, probed, exhaustive, lap, stages, started, search.capped)
 
     # ------------------------------------------------------------------ stages
 
-    def _fast(self, kind: str, search: "_Search", current: _Current, lap) -> "_Pool":
-        """The pool (nearest clusters, their similar poses, the clips passing nearest the target)
-        scored exactly; a wider pool while nothing passes the filter."""
-        p = self.params
-        query = np.array(current.local(self.reference))
-        lap("retarget")
-        # heights survive any alignment: a clip whose box misses the target's height never passes
-        clips = self.kind_clips[kind]
-        cy = search.constraints[self.clip_actor[clips], 1]
-        reach = np.zeros(len(self.clip_kind), dtype=bool)
-        reach[clips[(cy >= self.boxes[clips, 0, 1] - p.margin) & (cy <= self.boxes[clips, 1, 1] + p.margin)]] = True
-        pool = _Pool(self, kind, query, reach)
-        lap("filter")
-        if not reach.any():
-            return pool
-        rows = pool.rows(p.pool_rows)
-        lap("cluster")
-        if p.near_clips:
-            rows = np.concatenate([rows, pool.near_clip_rows(search.constraints, p.near_clips)])
-            lap("constraint_distance")
-        search.evaluate(rows)
-        if not search.any_passed():
-            rows = pool.rows(p.widen_rows)
-            lap("cluster")
-            search.evaluate(rows)
-        return pool
+    def _bounds(self, kind: str, search: "_Search") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every group of ``kind``: ``(groups, score bound, d_cr bound, can pass the filter)``
+        (:meth:`vrfighter.motion.bounds.GroupBounds.lower_bounds`; the centre distances per actor,
+        each against its query, the rest over all groups at once)."""
+        parts = self.kind_groups[kind]
+        if not parts:
+            z = np.zeros(0)
+            search.estimate = z
+            return np.zeros(0, np.int64), z, z, np.zeros(0, bool)
+        whole = slice(parts[0][1].start, parts[-1][1].stop)
+        actors = self.groups.actor[whole]
+        queries = np.array([search.cloud(a) for a, _ in parts])             # (A, P, 3)
+        slot = np.zeros(len(self.db.actors), dtype=np.int64)
+        slot[[a for a, _ in parts]] = np.arange(len(parts))
+        means = np.zeros(len(self.db.actors))
+        means[[a for a, _ in parts]] = np.hypot(queries[:, :, 0].mean(1), queries[:, :, 2].mean(1))
+        centre, theta, x0, z0 = self.centres.align(queries, rows=whole, which=slot[actors])
+        constraints = search.constraints[actors]
+        qr_b, cr_b, can = self.groups.lower_bounds(whole, centre, means[actors], constraints)
+        w = self.params.weights
+        # the likely order: the centre pose's own score, its d_cr estimated by the distance from
+        # the constraint (brought in through the centre's fit) to the rest of the approach's box,
+        # and groups whose centre would fail the filter after the others
+        rows = self.groups.centre[whole]
+        local = _into_clip(constraints, theta - self.row_yaw[rows], x0, z0, self.row_root[rows])
+        g = self.groups
+        out_a = np.maximum(0.0, np.maximum(g.appr_lo[whole] - local, local - g.appr_hi[whole]))
+        out_b = np.maximum(0.0, np.maximum(g.box_lo[whole] - local, local - g.box_hi[whole]))
+        search.estimate = (w.pose * centre + w.constraint * np.sqrt(np.einsum("ij,ij->i", out_a, out_a))
+                           + 10.0 * np.sqrt(np.einsum("ij,ij->i", out_b, out_b)))
+        return np.arange(whole.start, whole.stop), w.pose * qr_b + w.constraint * cr_b, cr_b, can
 
-    def _fallback(self, kind: str, search: "_Search", exhaustive: bool) -> None:
-        """No candidate passed the filter: the nearest approach ``d_cr`` of the candidates. The
-        exhaustive search computes it for every pose. The fast one scores the clips of ``kind``
-        nearest the target first (by the height gap between the target and the clip's approach,
-        a lower bound of ``d_cr`` since heights survive the alignment, then by the distance to
-        the approach's box seen from the clip's start), then the other clips whose height gap
-        is within the slack of the nearest approach found, at most ``fallback_clips``; and
-        computes ``d_cr`` only where the distance to the clip's approach box (a lower bound)
-        leaves it a chance."""
+    def _best_first(self, search: "_Search", groups: np.ndarray, bound: np.ndarray, best,
+                    estimate: np.ndarray | None = None) -> int:
+        """Score ``groups``, lowest ``estimate`` (default: the bound) first, in doubling batches,
+        until no group's ``bound`` times ``1 + tolerance`` is below ``best()`` (the best score
+        found so far) or ``max_rows`` poses are scored. Returns the groups scored."""
+        p = self.params
+        estimate = bound if estimate is None else estimate
+        alive = np.ones(len(groups), dtype=bool)
+        done, batch = 0, max(1, p.first_groups)
+        while True:
+            cand = np.flatnonzero(alive & (bound < best() / (1.0 + p.tolerance)))
+            if not len(cand):
+                break
+            if search.rows_scored >= p.max_rows:
+                search.capped = True
+                break
+            if len(cand) > batch:
+                cand = np.sort(cand[np.argpartition(estimate[cand], batch - 1)[:batch]])
+            search.evaluate(self.groups.rows(groups[cand]))
+            alive[cand] = False
+            done += len(cand)
+            batch *= 2
+        return done
+
+    def _fast(self, kind: str, search: "_Search") -> int:
+        """Groups that can pass the filter, best-first by their score bound, until the bound
+        proves the best (within the tolerance). Returns the groups scored."""
+        groups, score_bound, cr_bound, can = self._bounds(kind, search)
+        search.bounds = (groups, score_bound, cr_bound)
+        search.lap("cluster")
+        w = self.params.weights
+        probed = self._best_first(search, groups[can], score_bound[can], lambda: search.best_passing(w),
+                                  search.estimate[can])
+        search.lap("select")
+        return probed
+
+    def _fallback(self, kind: str, search: "_Search", exhaustive: bool) -> int:
+        """No candidate passed the filter: the nearest approach ``d_cr`` of the candidates, and
+        among those within ``fallback_slack`` of the nearest, the best score. The exhaustive
+        search computes ``d_cr`` for every pose; the fast one scores groups best-first by the
+        bound of ``d_cr`` until it proves the nearest approach, then the groups whose ``d_cr``
+        bound is within the slack of it best-first by the score bound (as :meth:`_fast`)."""
         if exhaustive:
             search.constraint_all()
-        else:
-            slack = self.params.fallback_slack
-            clips = self.kind_clips[kind]
-            c = search.constraints[self.clip_actor[clips]]
-            lo, hi = self.approach_box[clips, 0], self.approach_box[clips, 1]
-            outside = np.maximum(0.0, np.maximum(lo - c, c - hi))
-            gap = outside[:, 1]
-            order = np.lexsort((clips, np.einsum("ij,ij->i", outside, outside), gap))[:self.params.fallback_clips]
-            search.evaluate(search.unscored(clips[order[:_FALLBACK_FIRST]]))
-            best = search.nearest(slack)
-            more = order[_FALLBACK_FIRST:]
-            search.evaluate(search.unscored(clips[more[gap[more] <= best + slack]]))
-            search.nearest(slack)
+            search.lap("constraint_distance")
+            return 0
+        groups, score_bound, cr_bound = search.bounds
+        seen = np.zeros(self.groups.n, dtype=bool)
+        seen[self.groups.of_rows(search.result().rows)] = True
+        todo = ~seen[groups]
+
+        def nearest() -> float:
+            search.constraint_all()
+            return search.best_d_cr()
+
+        probed = self._best_first(search, groups[todo], cr_bound[todo], nearest)
+        reach = nearest() + self.params.fallback_slack
+        seen[self.groups.of_rows(search.result().rows)] = True
+        todo = ~seen[groups] & (cr_bound <= reach)
+        w = self.params.weights
+
+        def best() -> float:
+            search.constraint_all()
+            return search.best_near(w, reach)
+
+        probed += self._best_first(search, groups[todo], score_bound[todo], best, search.estimate[todo])
+        search.constraint_all()
         search.lap("constraint_distance")
+        return probed
 
     def _per_actor(self, scored: _Scored, score: np.ndarray, fallback: bool) -> tuple[ActorBest, ...]:
         """The best candidate of each actor, as the global choice is made (among those that pass
@@ -809,7 +918,7 @@ class Retriever:
         return tuple(sorted(out, key=lambda b: (not b.passed_filter, b.score, b.actor)))
 
     def _finish(self, request, char, current, scored, pick, score, constraints, per_actor, fallback,
-                mean_terms, pool, exhaustive, lap, stages, started) -> Selection:
+                mean_terms, probed, exhaustive, lap, stages, started, capped=False) -> Selection:
         row = int(scored.rows[pick])
         clip = self.db.clips[self.pose_clip[row]]
         actor = int(self.pose_actor[row])
@@ -840,8 +949,9 @@ class Retriever:
             pose_term=w.pose * d_qr, constraint_term=w.constraint * d_cr, score=float(score[pick]),
             mean_terms=mean_terms, fallback=fallback, reason=reason, per_actor=per_actor,
             candidates=int(len(scored.rows)), passed_filter=int(scored.passed.sum()),
-            clusters_probed=pool.probed if pool is not None else 0, stages_ms=stages,
-            search_ms=(time.perf_counter() - started) * 1e3)
+            clusters_probed=int(probed), stages_ms=stages,
+            search_ms=(time.perf_counter() - started) * 1e3, mirrored=bool(getattr(clip, "mirrored", False)),
+            capped=bool(capped))
 
     def _on_character(self, char: _Character, current: _Current, clip, start: int, hit: int
                       ) -> tuple[Fit, tuple[float, float, float]]:
@@ -880,75 +990,6 @@ def _into_clip(c: np.ndarray, phi: np.ndarray, x0: np.ndarray, z0: np.ndarray, r
     return np.stack([cos * vx - sin * vz + root[:, 0], c[:, 1], sin * vx + cos * vz + root[:, 1]], axis=1)
 
 
-class _Pool:
-    """The clusters of one kind, nearest the current pose first, handed out as candidate rows:
-    each cluster's usable rows of the kind, then the similar poses of them all, only of the clips
-    ``reach`` (per clip) allows."""
-
-    def __init__(self, r: Retriever, kind: str, query: np.ndarray, reach: np.ndarray):
-        self.r = r
-        self.kind = kind
-        self.query = query
-        self.reach = reach
-        self.everywhere = bool(reach[r.kind_clips[kind]].all())
-        self.stream = r.kind_index[kind].ranked(query)
-        self.queue = np.zeros(0, dtype=np.int64)
-        self.probed = 0
-        self.taken = np.zeros(r.db.n_poses, dtype=bool)
-
-    def _keep(self, rows: np.ndarray) -> np.ndarray:
-        """Those of ``rows`` of reachable clips not handed out yet (and mark them handed out)."""
-        if not self.everywhere:
-            rows = rows[self.reach[self.r.pose_clip[rows]]]
-        rows = rows[~self.taken[rows]]
-        self.taken[rows] = True
-        return rows
-
-    def near_clip_rows(self, constraints: np.ndarray, count: int) -> np.ndarray:
-        """The usable rows not handed out yet of the ``count`` clips of the kind (within
-        ``reach``) whose coarse approach passes nearest the constraint, seen from each clip's
-        start (the alignment is not known yet)."""
-        r = self.r
-        clips = r.kind_clips[self.kind]
-        if not self.everywhere:
-            clips = clips[self.reach[clips]]
-        if len(clips) > 32 * count:  # many clips: the nearest approach boxes first
-            c = constraints[r.clip_actor[clips]]
-            outside = np.maximum(0.0, np.maximum(r.approach_box[clips, 0] - c, c - r.approach_box[clips, 1]))
-            clips = np.sort(clips[np.argpartition(np.einsum("ij,ij->i", outside, outside), 32 * count)[:32 * count]])
-        diff = r.coarse[clips] - constraints[r.clip_actor[clips], None, :].astype(np.float32)
-        near = clips[np.argsort(np.einsum("ctk,ctk->ct", diff, diff).min(axis=1), kind="stable")[:count]]
-        return self._keep(np.concatenate([r.clip_rows[c] for c in near.tolist()]))
-
-    def rows(self, want: int) -> np.ndarray:
-        """The next clusters' rows (whole clusters, until ``want`` rows of the kind or no more
-        clusters) and their similar poses, sorted; rows handed out before are left out."""
-        r = self.r
-        offsets, order = r.kind_offsets[self.kind], r.kind_order[self.kind]
-        got, chosen = 0, []
-        while got < want:
-            if not len(self.queue):
-                batch = next(self.stream, None)
-                if batch is None:
-                    break
-                self.queue = r.kind_clusters[self.kind][batch]
-            counts = np.cumsum(offsets[self.queue + 1] - offsets[self.queue])
-            cut = min(int(np.searchsorted(counts, want - got)) + 1, len(counts))
-            chosen.append(self.queue[:cut])
-            got += int(counts[cut - 1])
-            self.queue = self.queue[cut:]
-        if not chosen:
-            return np.zeros(0, dtype=np.int64)
-        clusters = np.concatenate(chosen)
-        self.probed += len(clusters)
-        starts, ends = offsets[clusters], offsets[clusters + 1]
-        lengths = ends - starts
-        own = order[np.repeat(starts - (np.cumsum(lengths) - lengths), lengths) + np.arange(int(lengths.sum()))]
-        linked = r.kind_links[own].reshape(-1)
-        rows = np.sort(np.concatenate([own, linked[linked >= 0]]))
-        return self._keep(rows[np.concatenate(([True], rows[1:] != rows[:-1]))])
-
-
 class _Search:
     """The candidates one request has scored exactly so far: pose distance on the actor's body,
     filter, constraint distance."""
@@ -962,6 +1003,35 @@ class _Search:
         self.lap = lap
         self.clouds: dict[int, list] = {}
         self.parts: list[_Scored] = []
+        self.rows_scored = 0
+        self.capped = False
+        self.bounds = None
+        self.estimate = None
+
+    def cloud(self, actor: int) -> list:
+        """``q_i``: the current pose decoded onto ``actor``, in its root frame (once per request)."""
+        if actor not in self.clouds:
+            base, scale = self.r.actor_scale[actor]
+            if base == actor:
+                self.clouds[actor] = self.current.local(self.r.actor_bodies[actor])
+            else:  # the same body scaled: the same cloud scaled (motion.mirep decodes linearly in lengths)
+                self.clouds[actor] = [(scale * x, scale * y, scale * z) for x, y, z in self.cloud(base)]
+        return self.clouds[actor]
+
+    def _scores(self, w: "Weights") -> tuple[_Scored, np.ndarray]:
+        part = self.result()
+        return part, w.pose * part.d_qr + w.constraint * part.d_cr
+
+    def best_passing(self, w: "Weights") -> float:
+        """The best score among the candidates that passed the filter (inf without)."""
+        part, score = self._scores(w)
+        return float(score[part.passed].min()) if part.passed.any() else math.inf
+
+    def best_near(self, w: "Weights", reach: float) -> float:
+        """The best score among the candidates whose ``d_cr`` is at most ``reach`` (inf without)."""
+        part, score = self._scores(w)
+        near = part.d_cr <= reach
+        return float(score[near].min()) if near.any() else math.inf
 
     def any_passed(self) -> bool:
         return any(bool(p.passed.any()) for p in self.parts)
@@ -987,8 +1057,7 @@ class _Search:
         (each actor once per request), as ``(clouds (A, P, 3), which (M,))``."""
         r = self.r
         for a in set(actors.tolist()):
-            if a not in self.clouds:
-                self.clouds[a] = self.current.local(r.actor_bodies[a])
+            self.cloud(a)
         keys = sorted(self.clouds)
         slot = np.zeros(len(r.actor_bodies), dtype=np.int64)
         slot[keys] = np.arange(len(keys))
@@ -999,6 +1068,7 @@ class _Search:
         the filter, and ``d_cr`` of those that pass."""
         if len(rows) == 0:
             return
+        self.rows_scored += len(rows)
         r = self.r
         actors = r.pose_actor[rows]
         clouds, which = self._queries(actors)
@@ -1051,9 +1121,11 @@ class _Search:
         for a in range(0, len(which), _CHUNK):
             idx = which[a:a + _CHUNK]
             rows = part.rows[idx]
-            diff = r.approach[r.pose_clip[rows]] - part.local_c[idx, None, :].astype(np.float32)
+            clips = r.pose_clip[rows]
+            length = int(r.clip_hit[clips].max()) + 1  # the approaches of these clips only
+            diff = r.approach[clips, :length] - part.local_c[idx, None, :].astype(np.float32)
             d2 = np.einsum("mtk,mtk->mt", diff, diff)
-            d2[r.frame_index[None, :] < r.pose_frame[rows, None]] = np.inf
+            d2[r.frame_index[None, :length] < r.pose_frame[rows, None]] = np.inf
             best = np.argmin(d2, axis=1)
             part.d_cr[idx] = np.sqrt(d2[np.arange(len(idx)), best].astype(np.float64))
             part.hit[idx] = best
