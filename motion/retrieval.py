@@ -648,7 +648,7 @@ class Retriever:
                                         pose_frame=self.pose_frame, usable=self.row_usable, row_root=self.row_root,
                                         clip_kind=self.clip_kind, clip_actor=self.clip_actor, boxes=self.boxes,
                                         approach=self.approach, margin=self.params.margin)
-        self.centres = CloudIndex(self.pose_points[self.groups.centre])
+        self.centres = CloudIndex(self.pose_points[self.groups.centre].astype(np.float64))  # no cast per search
         self.kind_groups = {kind: [(a, sl) for (k, a), sl in sorted(self.groups.slices.items()) if k == i]
                             for kind, i in kind_index.items()}
         self.points = CloudIndex(self.pose_points)
@@ -803,14 +803,11 @@ class Retriever:
             return np.zeros(0, np.int64), z, z, np.zeros(0, bool)
         whole = slice(parts[0][1].start, parts[-1][1].stop)
         actors = self.groups.actor[whole]
-        queries = np.array([search.cloud(a) for a, _ in parts])             # (A, P, 3)
-        slot = np.zeros(len(self.db.actors), dtype=np.int64)
-        slot[[a for a, _ in parts]] = np.arange(len(parts))
-        means = np.zeros(len(self.db.actors))
-        means[[a for a, _ in parts]] = np.hypot(queries[:, :, 0].mean(1), queries[:, :, 2].mean(1))
-        centre, theta, x0, z0 = self.centres.align(queries, rows=whole, which=slot[actors])
+        queries, which = search._queries(actors)                              # (A, P, 3), (G,)
+        means = np.hypot(queries[:, :, 0].mean(1), queries[:, :, 2].mean(1))[which]
+        centre, theta, x0, z0 = self.centres.align(queries, rows=whole, which=which)
         constraints = search.constraints[actors]
-        qr_b, cr_b, can = self.groups.lower_bounds(whole, centre, means[actors], constraints)
+        qr_b, cr_b, can = self.groups.lower_bounds(whole, centre, means, constraints)
         w = self.params.weights
         # the likely order: the centre pose's own score, its d_cr estimated by the distance from
         # the constraint (brought in through the centre's fit) to the rest of the approach's box,
@@ -1007,6 +1004,7 @@ class _Search:
         self.capped = False
         self.bounds = None
         self.estimate = None
+        self._stack = None
 
     def cloud(self, actor: int) -> list:
         """``q_i``: the current pose decoded onto ``actor``, in its root frame (once per request)."""
@@ -1058,10 +1056,13 @@ class _Search:
         r = self.r
         for a in set(actors.tolist()):
             self.cloud(a)
-        keys = sorted(self.clouds)
-        slot = np.zeros(len(r.actor_bodies), dtype=np.int64)
-        slot[keys] = np.arange(len(keys))
-        return np.array([self.clouds[a] for a in keys]), slot[actors]
+        if self._stack is None or self._stack[0] != len(self.clouds):  # stacked again only when it grew
+            keys = sorted(self.clouds)
+            slot = np.zeros(len(r.actor_bodies), dtype=np.int64)
+            slot[keys] = np.arange(len(keys))
+            self._stack = (len(self.clouds), np.array([self.clouds[a] for a in keys]), slot)
+        _, clouds, slot = self._stack
+        return clouds, slot[actors]
 
     def evaluate(self, rows: np.ndarray) -> None:
         """Score candidate rows exactly: Kovar-Gleicher fit and distance on the actor's body,

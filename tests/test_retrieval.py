@@ -10,7 +10,7 @@ import statistics
 import numpy as np
 import pytest
 
-from vrfighter.bench.bench_retrieval import agrees, request_set, run_query, stratified_clips, synthetic_database
+from vrfighter.bench.bench_retrieval import agrees, regret, request_set, run_query, stratified_clips, synthetic_database
 from vrfighter.calibration.library import CHARACTERS_FILE
 from vrfighter.motion.alignment import apply_alignment, kovar_align
 from vrfighter.motion.characters import build_skeleton, load_characters
@@ -122,8 +122,9 @@ def test_cloud_index_equals_kovar_align_batched(db):
 
 def test_current_pose_retargeted_as_the_database_computes_its_poses(db, retriever):
     """The search's plain-float decode of a pose (root frame, facing) gives the database's own
-    pose clouds on each actor and its clustering features on the reference body."""
-    for clip in db.clips[::17]:
+    pose clouds on each actor and its clustering features on the reference body (captured
+    clips: a mirrored clip's clouds are the mirror of the actor's, whose left and right differ)."""
+    for clip in [c for c in db.clips if not c.mirrored][::17]:
         current = retriever._current(clip.mi, 0)
         row = clip.poses.start
         assert np.abs(np.array(current.local(retriever.actor_bodies[clip.actor])) - db.pose_points[row]).max() < 1e-5
@@ -317,21 +318,54 @@ def test_morphology_matters(db, retriever, characters, guard):
 
 # ----------------------------------------------------------------------------- fast against exhaustive
 
-def test_fast_agrees_with_exhaustive(pairs):
-    """Goal: the same clip, or a score within 5 %, for at least 95 % of a fixed random set; and
-    the exhaustive search is never beaten (it scores a superset the same way)."""
-    agreement = np.mean([agrees(f, e) for f, e in pairs])
-    assert agreement >= 0.95, agreement
-    for fast, exh in pairs:
-        if not fast.fallback and not exh.fallback:
-            assert exh.score <= fast.score + 1e-9
-        assert fast.fallback or not exh.fallback  # what the fast pool passes, the exhaustive passes
+def test_fast_agrees_with_exhaustive(pairs, retriever):
+    """Issue 20: the regret (fast score minus the exhaustive best, relative to it) is never
+    negative, within 1 % for at least 99 % of the requests, and within the search's tolerance
+    wherever the search was not capped."""
+    values = np.array([regret(f, e) for f, e in pairs])
+    assert values.min() >= -1e-9
+    assert np.mean(values <= 0.01) >= 0.99, values.max()
+    uncapped = np.array([not f.capped for f, _ in pairs])
+    assert (values[uncapped] <= retriever.params.tolerance + 1e-9).all()
+    assert np.mean([agrees(f, e) for f, e in pairs]) >= 0.95
+    for f, e in pairs:
+        assert f.kind == e.kind and f.fallback == e.fallback
 
 
-def test_search_time_is_a_frame_or_less(pairs):
-    """The goal is 2 ms (median) on the 2-core machine, measured by the benchmark; here a loose
-    bound that a test on a busy machine still keeps: well within one 60 Hz frame."""
-    assert statistics.median(f.search_ms for f, _ in pairs) < 8.0
+def test_regret_on_a_small_synthetic_database_with_a_known_best(db):
+    """A few clips and their synthetic variations; the current pose is a captured clip's first
+    frame and the target 3 cm beside its hit point (performed by the clip's own actor as a
+    character): that pose fits with d_qr = 0 and its approach passes within 3 cm, so the best
+    score is at most 4.5 x 0.03, and both searches find a score that low; the regret of a
+    search starved of candidates is what its definition says."""
+    clip = db.clips_of("right_punch")[2]
+    others = [c.index for c in db.clips[::29] if c.index != clip.index]
+    small = synthetic_database(db.select([clip.index] + others), 4)
+    original = small.clip(clip.name)
+    actor = small.actors[original.actor]
+    chars = {"self": actor.character}
+    r = Retriever(small, chars)
+    hit = HIT_POINT[original.kind]
+    ratio = actor.chain_lengths[hit] / r.character("self").chain[hit]
+    target = (original.trajectory[original.hit_index] + np.array([0.03, 0.0, 0.0])) / ratio
+    request = Request.make("right_hand", target)
+    best = r.exhaustive(original.mi, "self", request)
+    fast = r.search(original.mi, "self", request)
+    assert not best.fallback and best.score <= 4.5 * 0.03 + 1e-6
+    assert regret(fast, best) <= r.params.tolerance + 1e-9 and fast.score >= best.score - 1e-12
+    starved = Retriever(small, chars, SearchParams(max_rows=1, first_groups=1)).search(original.mi, "self", request)
+    assert starved.capped
+    assert regret(starved, best) == pytest.approx((starved.score - best.score) / best.score)
+    assert regret(starved, best) >= -1e-12
+
+
+def test_the_fast_search_scores_fewer_poses_than_the_exhaustive(pairs):
+    """Speed is measured by the benchmark (issue 20: not in timed tests); here the work: the
+    fast search scores a fraction of the poses the exhaustive one scores."""
+    fast = sum(f.candidates for f, _ in pairs)
+    every = sum(e.candidates for _, e in pairs)
+    assert fast < 0.8 * every, (fast, every)
+    assert all(f.candidates <= e.candidates for f, e in pairs)
 
 
 # ----------------------------------------------------------------------------- variants
