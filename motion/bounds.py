@@ -170,13 +170,15 @@ class GroupBounds:
         sizes = e - s
         return np.repeat(s, sizes) + (np.arange(int(sizes.sum())) - np.repeat(np.cumsum(sizes) - sizes, sizes))
 
-    def lower_bounds(self, groups: slice, centre_distance: np.ndarray, query_mean: np.ndarray,
-                     constraint: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """For the groups of a slice: ``(d_qr bound (m^2), d_cr bound (m), can pass the
-        filter)``, from ``centre_distance`` (``d_qr`` of each group's actor's query to the
-        group's centre, m^2), ``query_mean`` (``|mean q|`` of that query, m) and ``constraint``
-        ``(G, 3)`` (the actor's ``c_i``), one per group."""
-        qr = np.maximum(0.0, np.sqrt(centre_distance) - self.radius[groups]) ** 2
+    def pose_bound(self, groups, centre_distance: np.ndarray) -> np.ndarray:
+        """The ``d_qr`` bound (m^2) of every pose of ``groups`` from ``centre_distance``
+        (``d_qr`` of the group's actor's query to its centre, m^2): ``max(0, sqrt d - r)^2``."""
+        return np.maximum(0.0, np.sqrt(centre_distance) - self.radius[groups]) ** 2
+
+    def ring_bounds(self, groups, query_mean: np.ndarray, constraint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For ``groups``: ``(d_cr bound (m), can pass the filter)`` from ``query_mean``
+        (``|mean q|`` of each group's actor's query, m) and ``constraint`` ``(G, 3)`` (the
+        actor's ``c_i``), one per group; no alignment needed."""
         tau = query_mean + self.spread[groups]
         h = np.hypot(constraint[:, 0], constraint[:, 2])
         rho_lo, rho_hi = np.maximum(0.0, h - tau), h + tau
@@ -186,7 +188,14 @@ class GroupBounds:
         ay = self.appr_y[groups]
         gap_y = np.maximum(0.0, np.maximum(ay[:, 0] - y, y - ay[:, 1]))
         gap_h = np.maximum(0.0, np.maximum(rho_lo - self.appr_far[groups], self.appr_near[groups] - rho_hi))
-        return qr, np.sqrt(gap_y * gap_y + gap_h * gap_h), can
+        return np.sqrt(gap_y * gap_y + gap_h * gap_h), can
+
+    def lower_bounds(self, groups, centre_distance: np.ndarray, query_mean: np.ndarray,
+                     constraint: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(d_qr bound (m^2), d_cr bound (m), can pass the filter)``: :meth:`pose_bound` and
+        :meth:`ring_bounds` together."""
+        cr, can = self.ring_bounds(groups, query_mean, constraint)
+        return self.pose_bound(groups, centre_distance), cr, can
 
 
 __all__ = ["GROUP_ROWS", "GroupBounds"]

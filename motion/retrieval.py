@@ -792,34 +792,49 @@ class Retriever:
 
     # ------------------------------------------------------------------ stages
 
-    def _bounds(self, kind: str, search: "_Search") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Every group of ``kind``: ``(groups, score bound, d_cr bound, can pass the filter)``
-        (:meth:`vrfighter.motion.bounds.GroupBounds.lower_bounds`; the centre distances per actor,
-        each against its query, the rest over all groups at once)."""
+    def _bounds(self, kind: str, search: "_Search") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every group of ``kind``: ``(groups, d_cr bound, can pass the filter)``
+        (:meth:`vrfighter.motion.bounds.GroupBounds.ring_bounds`, alignment-free), and the score
+        bounds and estimates of those that can pass (:meth:`_centre_terms`)."""
         parts = self.kind_groups[kind]
         if not parts:
             z = np.zeros(0)
-            search.estimate = z
-            return np.zeros(0, np.int64), z, z, np.zeros(0, bool)
+            search.score_bound = search.estimate = z
+            return np.zeros(0, np.int64), z, np.zeros(0, bool)
         whole = slice(parts[0][1].start, parts[-1][1].stop)
         actors = self.groups.actor[whole]
         queries, which = search._queries(actors)                              # (A, P, 3), (G,)
         means = np.hypot(queries[:, :, 0].mean(1), queries[:, :, 2].mean(1))[which]
-        centre, theta, x0, z0 = self.centres.align(queries, rows=whole, which=which)
         constraints = search.constraints[actors]
-        qr_b, cr_b, can = self.groups.lower_bounds(whole, centre, means, constraints)
-        w = self.params.weights
-        # the likely order: the centre pose's own score, its d_cr estimated by the distance from
-        # the constraint (brought in through the centre's fit) to the rest of the approach's box,
-        # and groups whose centre would fail the filter after the others
-        rows = self.groups.centre[whole]
-        local = _into_clip(constraints, theta - self.row_yaw[rows], x0, z0, self.row_root[rows])
-        g = self.groups
-        out_a = np.maximum(0.0, np.maximum(g.appr_lo[whole] - local, local - g.appr_hi[whole]))
-        out_b = np.maximum(0.0, np.maximum(g.box_lo[whole] - local, local - g.box_hi[whole]))
-        search.estimate = (w.pose * centre + w.constraint * np.sqrt(np.einsum("ij,ij->i", out_a, out_a))
-                           + 10.0 * np.sqrt(np.einsum("ij,ij->i", out_b, out_b)))
-        return np.arange(whole.start, whole.stop), w.pose * qr_b + w.constraint * cr_b, cr_b, can
+        cr_b, can = self.groups.ring_bounds(whole, means, constraints)
+        n = whole.stop - whole.start
+        search.kind_groups = (whole, queries, which, constraints, cr_b)
+        search.score_bound, search.estimate = np.full(n, np.nan), np.full(n, np.nan)
+        self._centre_terms(search, np.flatnonzero(can))
+        return np.arange(whole.start, whole.stop), cr_b, can
+
+    def _centre_terms(self, search: "_Search", idx: np.ndarray) -> None:
+        """The score bound and the estimated score of the groups ``idx`` (positions in the
+        kind's groups) not done yet: the centre pose fitted onto its actor's query; the bound
+        ``w_pose (sqrt d - radius)^2 + w_constraint d_cr bound``; the estimate (the likely
+        order): the centre's own pose term, its d_cr estimated by the distance from the
+        constraint (through the centre's fit) to the rest of the approach's box, and groups
+        whose centre would fail the filter after the others."""
+        idx = idx[np.isnan(search.score_bound[idx])]
+        if not len(idx):
+            return
+        whole, queries, which, constraints, cr_b = search.kind_groups
+        groups = whole.start + idx
+        centre, theta, x0, z0 = self.centres.align(queries, rows=groups, which=which[idx])
+        g, w = self.groups, self.params.weights
+        qr_b = g.pose_bound(groups, centre)
+        search.score_bound[idx] = w.pose * qr_b + w.constraint * cr_b[idx]
+        rows = g.centre[groups]
+        local = _into_clip(constraints[idx], theta - self.row_yaw[rows], x0, z0, self.row_root[rows])
+        out_a = np.maximum(0.0, np.maximum(g.appr_lo[groups] - local, local - g.appr_hi[groups]))
+        out_b = np.maximum(0.0, np.maximum(g.box_lo[groups] - local, local - g.box_hi[groups]))
+        search.estimate[idx] = (w.pose * centre + w.constraint * np.sqrt(np.einsum("ij,ij->i", out_a, out_a))
+                                + 10.0 * np.sqrt(np.einsum("ij,ij->i", out_b, out_b)))
 
     def _best_first(self, search: "_Search", groups: np.ndarray, bound: np.ndarray, best,
                     estimate: np.ndarray | None = None) -> int:
@@ -848,11 +863,11 @@ class Retriever:
     def _fast(self, kind: str, search: "_Search") -> int:
         """Groups that can pass the filter, best-first by their score bound, until the bound
         proves the best (within the tolerance). Returns the groups scored."""
-        groups, score_bound, cr_bound, can = self._bounds(kind, search)
-        search.bounds = (groups, score_bound, cr_bound)
+        groups, cr_bound, can = self._bounds(kind, search)
+        search.bounds = (groups, cr_bound)
         search.lap("cluster")
         w = self.params.weights
-        probed = self._best_first(search, groups[can], score_bound[can], lambda: search.best_passing(w),
+        probed = self._best_first(search, groups[can], search.score_bound[can], lambda: search.best_passing(w),
                                   search.estimate[can])
         search.lap("select")
         return probed
@@ -867,7 +882,7 @@ class Retriever:
             search.constraint_all()
             search.lap("constraint_distance")
             return 0
-        groups, score_bound, cr_bound = search.bounds
+        groups, cr_bound = search.bounds
         seen = np.zeros(self.groups.n, dtype=bool)
         seen[self.groups.of_rows(search.result().rows)] = True
         todo = ~seen[groups]
@@ -880,13 +895,14 @@ class Retriever:
         reach = nearest() + self.params.fallback_slack
         seen[self.groups.of_rows(search.result().rows)] = True
         todo = ~seen[groups] & (cr_bound <= reach)
+        self._centre_terms(search, np.flatnonzero(todo))
         w = self.params.weights
 
         def best() -> float:
             search.constraint_all()
             return search.best_near(w, reach)
 
-        probed += self._best_first(search, groups[todo], score_bound[todo], best, search.estimate[todo])
+        probed += self._best_first(search, groups[todo], search.score_bound[todo], best, search.estimate[todo])
         search.constraint_all()
         search.lap("constraint_distance")
         return probed
@@ -1004,6 +1020,8 @@ class _Search:
         self.capped = False
         self.bounds = None
         self.estimate = None
+        self.score_bound = None
+        self.kind_groups = None
         self._stack = None
 
     def cloud(self, actor: int) -> list:
