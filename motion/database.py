@@ -606,16 +606,15 @@ class Database:
     def recluster(self, k: int | None = None, *, n_links: int | None = None,
                   seed: int | None = None) -> "Database":
         """The same clips with a new clustering (``k`` clusters; None: the default for the
-        number of captured poses, twice with the mirrors). With mirrored clips, the captured poses
-        get ``k // 2`` clusters and their mirrors the mirrored ones. The other fields are shared
-        with this database."""
+        number of poses). With mirrored clips, ``k`` is the captured poses' clusters (as in
+        :func:`build_database`) and their mirrors get the mirrored ones (``2 k`` in all). The
+        other fields are shared with this database."""
         n_links = self.config.n_links if n_links is None else n_links
         seed = self.config.seed if seed is None else seed
         config = BuildConfig(**{**self.config.__dict__, "k": k, "n_links": n_links, "seed": seed})
-        if self.has_mirrors:  # the captured rows in k / 2 clusters, and their mirror
+        if self.has_mirrors:  # the captured rows in k clusters, and their mirror
             n = self.n_poses // 2
-            half = None if k is None else max(1, int(k) // 2)
-            base = cluster_poses(self.pose_features[:n], half, n_links=n_links, groups=self.pose_clip[:n], seed=seed)
+            base = cluster_poses(self.pose_features[:n], k, n_links=n_links, groups=self.pose_clip[:n], seed=seed)
             clustering = mirror_clustering(base, n)
         else:
             base = None
@@ -775,8 +774,8 @@ def build_database(data_dir: str | Path, *, annotation_dir: str | Path | None = 
       actor reference are unchanged are reused, not recomputed, and the clustering is reused when
       nothing it depends on changed;
     - ``progress``: ``progress(done, total, what)``;
-    - ``k`` (clusters; None: :func:`vrfighter.motion.clustering.default_k`), ``n_links``, ``seed``: the
-      clustering; ``pose_rate``: search poses per second of clip; ``detector``: segmentation
+    - ``k`` (clusters of the captured poses, the mirrored poses get as many; None:
+      :func:`vrfighter.motion.clustering.default_k`), ``n_links``, ``seed``: the clustering; ``pose_rate``: search poses per second of clip; ``detector``: segmentation
       thresholds; ``takes``: only these relative paths (default: every take); ``mirror``: also
       every clip mirrored (:mod:`vrfighter.motion.mirror`; :meth:`Database.without_mirrors`
       drops them from a built database).

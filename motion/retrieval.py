@@ -15,13 +15,15 @@ The stages (the keys of :attr:`Selection.stages_ms`):
 2. ``normalize``: the constraint per actor, paper eq. 1: ``c_i = c_v * size_i / size_character``,
    ``size`` the bone path from the pelvis to the hit point (``chain_lengths``: the wrist for a
    punch, the ankle for a kick);
-3. ``cluster``: the clusters holding poses of the requested kind, ranked by the Kovar-Gleicher
-   distance of their centroid (a typical pose, on the reference body) to the current pose, are
-   probed nearest first until ``pool_rows`` poses are in, with the **similar poses** of every
-   probed pose, and the poses of the few clips whose hit trajectory passes nearest the target
-   (so a good strike from a less similar pose is not missed). Candidates are the poses of the
-   requested kind that come before their clip's hit, of clips whose box spans the target's
-   height (heights survive any alignment);
+3. ``cluster``: in place of the paper's clusters, **groups** of a few consecutive poses
+   (:mod:`vrfighter.motion.bounds`) of the requested kind, before their clip's hit, each with a
+   lower bound of the score of its poses (the triangle inequality of the Kovar distance about
+   the group's middle pose; where any fit can put the constraint, for the filter and ``d_cr``)
+   and an estimate (the middle pose's own fit). The groups that can pass the filter are scored
+   exactly, in doubling batches, lowest estimate first, until no group's bound (times ``1 +
+   tolerance``) is below the best score found: the result is then the exhaustive search's
+   within ``tolerance`` (relative regret), unless ``max_rows`` poses were scored first
+   (``capped``). The paper's k-means clusters stay in the database (``db info``, ``db report``);
 4. ``pose_distance``: ``d_qr``, the Kovar-Gleicher distance (closed form with ``atan2``; m^2
    over the 21 points) between ``q_i`` and each candidate, with the alignment (rotation about
    Y, floor translation) that fits it: :func:`vrfighter.motion.alignment.kovar_align` in the exhaustive
@@ -38,16 +40,17 @@ The stages (the keys of :attr:`Selection.stages_ms`):
    aligned onto the current pose on the character: the selection's ``alignment`` and
    ``predicted_hit``.
 
-No candidate passes the filter: the fast path probes more clusters; if still none passes, the
-**fallback**: among the candidates whose hit trajectory comes nearest the target (``d_cr``
-within ``fallback_slack`` of the smallest), the best score; the fast path then also scores the
-clips whose approach could come that near (height gap and approach box, lower bounds of
-``d_cr``). The Selection says so (``fallback``, ``reason``). A search never returns nothing
-and never a clip of another kind.
+No candidate passes the filter: the **fallback**: among the candidates whose hit trajectory
+comes nearest the target (``d_cr`` within ``fallback_slack`` of the smallest), the best score;
+the fast path finds the nearest approach best-first by the groups' ``d_cr`` bounds, then the
+best score among the groups that could come that near, as above. The Selection says so
+(``fallback``, ``reason``). A search never returns nothing and never a clip of another kind.
+Mirrored clips (:mod:`vrfighter.motion.mirror`) are searched like captured ones
+(``Selection.mirrored``).
 
 :meth:`Retriever.exhaustive` scores every pose of every clip of the requested kind (the reference
-the fast path is measured against); the fast path scores its pool the same way, so it gives up
-only what its pool misses. Both are deterministic: the same request on the same database gives
+the fast path is measured against); the fast path scores its groups the same way, so it gives
+up only what its bounds allow (``tolerance``) or its cap cuts. Both are deterministic: the same request on the same database gives
 the same Selection (ties go to the lowest pose row).
 
 Bad input raises :class:`RequestError` (a ValueError) naming what is wrong: an unknown limb, a
@@ -356,7 +359,7 @@ class CloudIndex:
     ``D = sum (y - y')^2 + spread + spread' - 2 hypot(s_sin, s_cos)``. What does not depend on
     the query (``spread' + sum y'^2``, ``X'``, ``Z'``) is computed once; the three sums that do
     are ``clouds (K, 3P) @ (3P, 3)``, that matrix a fixed linear map of the query. Equals
-    ``kovar_align`` (tests check it). The fast search ranks the cluster centroids and its pool
+    ``kovar_align`` (tests check it). The fast search fits its groups' middle poses
     on the reference body with it, and fits its candidates on the actors' bodies, where NumPy's
     cost per call would make ``kovar_align`` most of the search's time.
     """

@@ -16,7 +16,7 @@ from vrfighter.motion.strikes import KINDS
 ENTRY = ("import sys\nfrom vrfighter.runtime import cli, cmd_db\n"
          "if cmd_db not in cli.COMMANDS:\n    cli.COMMANDS = tuple(cli.COMMANDS) + (cmd_db,)\n"
          "sys.exit(cli.main(sys.argv[1:]))\n")
-INFO_KEYS = {"clips", "actors", "kinds", "poses", "clusters", "build_seconds"}
+INFO_KEYS = {"clips", "mirrored_clips", "actors", "kinds", "poses", "clusters", "build_seconds"}
 
 
 def vrfighter(*args, check=True, env=None):
@@ -62,7 +62,7 @@ def test_info_json_has_exactly_the_issue_fields(full, mocap_dir):
     assert {k: info[k] for k in INFO_KEYS} == {k: built[k] for k in INFO_KEYS}
     names = {a["name"] for a in info["actors"]}
     assert {"cmu:13", "cmu:135", "hdm05:HDM_bk", "assimp:Boxing_Toes", "bandai:dataset-1"} <= names
-    assert all(set(a) == {"name", "height_m", "clips"} and 1.4 < a["height_m"] < 1.95 for a in info["actors"])
+    assert all(set(a) == {"name", "height_m", "clips", "mirrored_clips"} and 1.4 < a["height_m"] < 1.95 for a in info["actors"])
     assert info["poses"] > info["clusters"] > 0
 
 
@@ -94,8 +94,11 @@ def test_default_cache_is_in_the_user_cache(small, tmp_path):
     caches = list((tmp_path / "xdg" / "vrfighter" / "db").glob("*.npz"))
     assert len(caches) == 1 and caches[0].name.startswith("data-")
     info = json.loads(vrfighter("--data", small, "db", "info", "--json", env=env).stdout)
-    assert info["clips"] == 2 and info["kinds"]["left_kick"] == 2
-    assert info["actors"] == [{"name": "hdm05:HDM_bd", "height_m": info["actors"][0]["height_m"], "clips": 2}]
+    # two left kicks, and their mirrors: two right kicks (issue 20)
+    assert info["clips"] == 4 and info["kinds"]["left_kick"] == 2 and info["kinds"]["right_kick"] == 2
+    assert info["mirrored_clips"] == 2
+    assert info["actors"] == [{"name": "hdm05:HDM_bd", "height_m": info["actors"][0]["height_m"], "clips": 4,
+                               "mirrored_clips": 2}]
 
 
 def test_a_truncated_cache_is_rebuilt_with_a_warning(small, tmp_path):
@@ -123,7 +126,8 @@ def test_an_annotation_directory_from_the_command_line(small, tmp_path):
         'format = 1\nmode = "replace"\n[[strike]]\nkind = "right_punch"\nhit_time = 0.9\n')
     out = json.loads(vrfighter("--data", small, "db", "build", "--out", tmp_path / "db.npz", "--json",
                                "--annotations", tmp_path / "notes").stdout)
-    assert out["kinds"] == {"left_punch": 0, "right_punch": 1, "left_kick": 1, "right_kick": 0}
+    # and their mirrors (issue 20): a left punch and a right kick
+    assert out["kinds"] == {"left_punch": 1, "right_punch": 1, "left_kick": 1, "right_kick": 1}
 
 
 def test_missing_data_directory_exits_2(tmp_path):

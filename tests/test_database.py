@@ -217,8 +217,9 @@ def test_queries_subsets_and_reclustering(db):
         assert c.index == i and (small.pose_clip[c.poses] == i).all()
         original = db.clip(c.name)
         np.testing.assert_array_equal(small.pose_points[c.poses], db.pose_points[original.poses])
-    again = db.recluster(50)
-    assert again.clustering.k == 50 and again.clips is db.clips and db.clustering.k != 50
+    again = db.recluster(50)  # 50 clusters of the captured poses, 50 mirrored ones
+    assert again.base_clustering.k == 50 and again.clustering.k == 100 and again.clips is db.clips
+    assert db.base_clustering.k != 50
     assert small.subset and not again.subset
 
 

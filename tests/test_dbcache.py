@@ -157,7 +157,7 @@ def test_rebuild_ignores_the_cache(built):
 def test_other_settings_rebuild(built):
     data, cache, db = built
     fewer = open_database(data, cache, k=7)
-    assert fewer.rebuilt_takes == 0 and fewer.clustering.k == 7 and fewer.cache_status == "updated"
+    assert fewer.rebuilt_takes == 0 and fewer.base_clustering.k == 7 and fewer.cache_status == "updated"
     assert open_database(data, cache, k=7).cache_status == "loaded"
     slower = open_database(data, cache, k=7, pose_rate=10.0)
     assert slower.rebuilt_takes == N_TAKES and slower.n_poses < db.n_poses
@@ -267,7 +267,7 @@ def test_a_sidecar_replaces_the_takes_clips_and_rebuilds_only_it(built, tmp_path
     sidecar.write_text(SIDECAR.replace("hit_time = 4.85", "hit_time = 4.80"))
     updated = open_database(data, cache, annotation_dir=annotations)
     assert updated.rebuilt_takes == 1
-    clips = [c for c in updated.clips if c.take == "cmu-mocap/bvh/135_04.bvh"]
+    clips = [c for c in updated.clips if c.take == "cmu-mocap/bvh/135_04.bvh" and not c.mirrored]
     assert [(c.kind, c.hit_frame, c.start, c.stop, c.source) for c in clips] == \
         [("left_kick", 576, 504, 672, "annotation")]
 
@@ -277,7 +277,7 @@ def test_a_sidecar_beside_the_take_is_used(built):
     (data / "cmu-mocap/bvh/135_04.bvh.strikes.toml").write_text(SIDECAR)
     updated = open_database(data, cache)
     assert updated.rebuilt_takes == 1
-    assert [c.kind for c in updated.clips if c.take.endswith("135_04.bvh")] == ["left_kick"]
+    assert [c.kind for c in updated.clips if c.take.endswith("135_04.bvh") and not c.mirrored] == ["left_kick"]
 
 
 @pytest.mark.parametrize("text, field", [
