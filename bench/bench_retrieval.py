@@ -39,7 +39,6 @@ PAPER_CLIPS_S = {15: 0.34, 75: 0.54}
 PAPER_CLUSTERS_S = {10: 5.68, 50: 1.24, 100: 0.54, 200: 1.56, 1000: 4.87}
 """The paper's search time (seconds, 75 clips) against the number of clusters."""
 CLIP_COUNTS = (15, 30, 45, 60)
-CLUSTER_COUNTS = (10, 50, 100, 200, 1000)
 AGREEMENT_TOLERANCE = 0.05
 
 
@@ -419,7 +418,7 @@ def _balance(retriever: Retriever, selections) -> list[Figure]:
 
 
 def format_tables(figures: list[Figure]) -> str:
-    """The paper's two tables and the synthetic rows, ours beside the paper's, as text."""
+    """The paper's table (time against clips) and the other figures, ours beside the paper's."""
     by = {f.name: f for f in figures}
     lines = ["search time against the number of clips (paper: Pentium M 2.4 GHz, 75 clips)",
              f"  {'clips':>6}  {'ours (ms)':>10}  {'paper (s)':>9}"]
@@ -428,15 +427,9 @@ def format_tables(figures: list[Figure]) -> str:
             count = name[len("retrieval_clips_"):-3]
             paper = PAPER_CLIPS_S.get(int(count)) if count.isdigit() else PAPER_CLIPS_S[75]
             lines.append(f"  {count:>6}  {f.value:>10.3f}  {('%.2f' % paper) if paper else '-':>9}")
-    lines += ["search time against the number of clusters (all clips)",
-              f"  {'k':>6}  {'ours (ms)':>10}  {'paper (s)':>9}"]
-    for k in CLUSTER_COUNTS:
-        f = by.get(f"retrieval_clusters_{k}_ms")
-        if f is not None:
-            lines.append(f"  {k:>6}  {f.value:>10.3f}  {PAPER_CLUSTERS_S[k]:>9.2f}")
     lines.append("other figures")
     for name, f in by.items():
-        if not (name.startswith("retrieval_clips_") or name.startswith("retrieval_clusters_")):
+        if not name.startswith("retrieval_clips_"):
             value = "n/a" if f.value is None else f"{f.value:.3f}"
             lines.append(f"  {name:<40} {value:>10} {f.unit:<3} {f.detail}")
     return "\n".join(lines)
