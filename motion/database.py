@@ -76,7 +76,7 @@ DATABASE_VERSION = 1
 # the motion modules whose source decides what a build computes: any change rebuilds
 _CODE_MODULES = ("database.py", "clustering.py", "segmentation.py", "annotations.py", "strikes.py",
                  "mirep.py", "bodymap.py", "morphology.py", "characters.py", "retarget.py", "io.py",
-                 "bvh.py", "asf_amc.py", "fk.py", "model.py", "rotations.py")
+                 "bvh.py", "asf_amc.py", "limits.py", "fk.py", "model.py", "rotations.py")
 
 Progress = Callable[[int, int, str], None]
 """``progress(done, total, what)``: called as takes are done (``total`` = takes + 1 for the
