@@ -83,6 +83,10 @@ class TrackerConfig:
     command_port: int = 50105
     rate_hz: float = 60.0
     to_room: RigidTransform = field(default_factory=RigidTransform)
+    #: the addresses the receiver accepts, resolved when the rig file loads (``allowed_hosts``,
+    #: else the ``controller``; ``("any",)`` for an explicit ``allowed_hosts = ["any"]``); None:
+    #: not resolved (a TrackerConfig made in code), resolved when the session starts
+    resolved_sources: tuple[str, ...] | None = field(default=None, compare=False)
 
 
 @dataclass(frozen=True, eq=False)

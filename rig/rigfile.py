@@ -12,7 +12,8 @@ Schema (``?`` = optional, with its default)::
 
     [rig]          name?, description?
     [tracker]      port, calibration ("normal" Z-up | "powerwall" Y-up), glasses_body_id,
-                   multicast_group? "", interface? "", allowed_hosts? [], controller? "",
+                   multicast_group? "", interface? "" (IPv4, or IPv6 for unicast), allowed_hosts? []
+                   ([] = the controller only, ["any"] = any sender; names resolve at load), controller? "",
                    command_port? 50105, rate_hz? 60
     [tracker.to_room]?  rotation (3 rows), translation_m      p_room = R p_tracker + t
                    (default: the calibration mode's axes, zero translation)

@@ -68,7 +68,7 @@ def _read_tracker(c: Checker, doc: Mapping) -> TrackerConfig | None:
             c.bad("tracker.multicast_group", f"{group!r} is not an IPv4 address")
     interface = c.get(t, "interface", "tracker", "str", "") or None
     if interface is not None:
-        _check_ip(c, "tracker.interface", interface)
+        _check_ip(c, "tracker.interface", interface, v6=group is None)
     hosts = c.get(t, "allowed_hosts", "tracker", "strlist", ())
     for i, h in enumerate(hosts or ()):
         if not _host_ok(h):
@@ -85,15 +85,59 @@ def _read_tracker(c: Checker, doc: Mapping) -> TrackerConfig | None:
     to_room = _read_to_room(c, t, mode)
     if len(c.problems) > n_before:
         return None
+    sources = _resolve_sources(c, tuple(hosts or ()), controller)
+    if len(c.problems) > n_before:
+        return None
     return TrackerConfig(port, mode, body_id, group, interface, tuple(hosts), controller, command_port,
-                         rate, to_room)
+                         rate, to_room, sources)
 
 
-def _check_ip(c: Checker, where: str, text: str) -> None:
+def _resolve_sources(c: Checker, hosts: tuple[str, ...], controller: str | None) -> tuple[str, ...] | None:
+    """The receiver's allow-list, host names resolved now (so a typo fails at load and in
+    ``rig check``, naming the field): ``allowed_hosts`` when given (``["any"]``: any sender), else
+    the controller alone; neither: no sender (warned)."""
+    from vrfighter.drivers.sources import ANY, AllowedHostsError, resolve_allowed_hosts
+
+    def resolve(where: str, entry: str):
+        try:
+            return resolve_allowed_hosts([entry])
+        except AllowedHostsError as err:
+            c.bad(where, str(err).split(": ", 1)[-1])
+            return None
+
+    if controller is not None and controller.lower() != ANY:
+        controller_filter = resolve("tracker.controller", controller)
+    else:
+        controller_filter = None
+    if hosts:
+        addresses: set[str] = set()
+        for i, entry in enumerate(hosts):
+            found = resolve(f"tracker.allowed_hosts[{i}]", entry)
+            if found is not None and found.accepts_any:
+                return (ANY,)
+            if found is not None:
+                addresses |= {str(a) for a in found.addresses}
+        return tuple(sorted(addresses))
+    if controller_filter is not None:
+        return tuple(sorted(str(a) for a in controller_filter.addresses))
+    c.warn("tracker.allowed_hosts", "neither tracker.controller nor tracker.allowed_hosts names the "
+           "controller: `vrfighter run` (without --sim) accepts tracker data from no host; name the "
+           "controller, or say allowed_hosts = [\"any\"] to accept any sender")
+    return ()
+
+
+def _check_ip(c: Checker, where: str, text: str, v6: bool = False) -> None:
+    """An IPv4 address (``v6``: or an IPv6 one, e.g. ``"::"`` or ``"::1"``, for a unicast socket)."""
     try:
         ipaddress.IPv4Address(text)
     except ValueError:
-        c.bad(where, f"{text!r} is not an IPv4 address")
+        try:
+            if not v6:
+                raise
+            ipaddress.IPv6Address(text.split("%", 1)[0])
+        except ValueError:
+            kind = "an IPv4 or IPv6 address" if v6 else "an IPv4 address (multicast is joined over IPv4)"
+            c.bad(where, f"{text!r} is not {kind}")
 
 
 def _host_ok(text: str) -> bool:

@@ -89,7 +89,7 @@ def _tracker(w, t: TrackerConfig) -> None:
     w(f"multicast_group = {_fmt(t.multicast_group or '')}")
     if t.interface:
         w(f"interface = {_fmt(t.interface)}")
-    w(f"allowed_hosts = {_fmt(list(t.allowed_hosts))}   # [] = any sender")
+    w(f"allowed_hosts = {_fmt(list(t.allowed_hosts))}   # [] = the controller only; [\"any\"] = any sender")
     if t.controller:
         w(f"controller = {_fmt(t.controller)}")
     w(f"command_port = {t.command_port}")

@@ -129,6 +129,32 @@ def frame_offsets(rate_hz: float, count: int | None = None) -> Iterable[float]:
         k += 1
 
 
+def parse_pause(text: str) -> tuple[float, float]:
+    """``"START:END"`` seconds (``END`` may be ``inf``) -> ``(start, end)``; ValueError naming it."""
+    try:
+        start_text, end_text = text.split(":")
+        start, end = float(start_text), float(end_text)
+    except ValueError:
+        raise ValueError(f"{text!r}: expected START:END in seconds, e.g. 2:3.5") from None
+    if not (0.0 <= start < end) or math.isnan(end):
+        raise ValueError(f"{text!r}: expected 0 <= START < END")
+    return start, end
+
+
+def paused_items(items: Iterable[tuple[float, Callable[[], bytes | None]]],
+                 pauses: Iterable[tuple[float, float]]):
+    """``items`` with nothing sent while an offset is in one of the ``pauses`` (``[start, end)``
+    seconds): the controller stops sending (the frame counter keeps counting), as when its
+    measurement stalls or a cable is pulled; the pacing loop counts those frames as lost."""
+    pauses = tuple(pauses)
+    nothing = lambda: None  # noqa: E731
+    for offset, make in items:
+        if any(start <= offset < end for start, end in pauses):
+            yield offset, nothing
+        else:
+            yield offset, make
+
+
 def run_paced(items: Iterable[tuple[float, Callable[[], bytes | None]]], send: Callable[[bytes], None],
               *, gate: Callable[[], bool] = lambda: True, stop: threading.Event | None = None,
               duration_s: float | None = None, skip_late_s: float = math.inf,

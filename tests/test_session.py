@@ -294,7 +294,7 @@ def test_wall_mode_starts_the_controller_and_takes_only_its_datagrams(tmp_path, 
     with CommandServer(state, "127.0.0.1", 0) as server:
         text = (REPO / "calibration/rigs/wall.toml").read_text()
         text = text.replace('allowed_hosts = []', 'allowed_hosts = ["127.0.0.1"]')
-        text = text.replace('controller = ""', 'controller = "127.0.0.1"')
+        text = text.replace('controller = "192.168.0.10"', 'controller = "127.0.0.1"')
         text = text.replace("command_port = 50105", f"command_port = {server.port}")
         rig = tmp_path / "wall-test.toml"
         rig.write_text(text)

@@ -22,6 +22,7 @@ import math
 import os
 import select
 import sys
+import textwrap
 import threading
 from dataclasses import dataclass, field
 from typing import Callable, Mapping, Sequence
@@ -68,6 +69,8 @@ class ConsoleStatus:
     hits: int = 0
     misses: int = 0
     log_path: str = ""
+    tracker_detail: str = ""     # rate, markers, the controller's st status, the ts2 delay
+    tracker_alarm: str = ""      # while the tracker is silent: where we listen, likely causes
     messages: collections.deque = field(default_factory=lambda: collections.deque(maxlen=4))
     keys_help: str = ""
 
@@ -117,6 +120,13 @@ def render_status(s: ConsoleStatus, width: int = PANEL_WIDTH) -> str:
         + (f"  log {s.log_path}" if s.log_path else ""),
         rule,
         f"tracker   {tracker:<9} {_num(s.tracker_rate_hz, '5.1f', ' Hz')}   head {_vec(s.head_target)}",
+    ]
+    if s.tracker_detail:
+        lines.append(f"          {s.tracker_detail}")
+    if s.tracker_alarm:
+        lines += textwrap.wrap(s.tracker_alarm, width, initial_indent="ALARM     ",
+                               subsequent_indent="          ")
+    lines += [
         f"fighter   {s.fighter_state or '-':<13} character {s.character or '-':<11} {mode}"
         + ("  PAUSED" if s.paused else "") + f"  distance {_num(s.distance_m, '.2f', ' m')}",
     ]
@@ -192,6 +202,10 @@ class StatusBoard:
             self.message(f"{t:7.1f} s  {fields.get('command')} refused: {fields.get('reason', '')}")
         elif name == "character":
             self.message(f"{t:7.1f} s  character {fields.get('previous', '?')} -> {fields.get('character')}")
+        elif name == "tracker_silent":
+            self.message(f"{t:7.1f} s  TRACKER SILENT on UDP port {fields.get('port')}")
+        elif name == "tracker_back":
+            self.message(f"{t:7.1f} s  tracker data back")
         elif name == "tracking_lost":
             self.message(f"{t:7.1f} s  TRACKING LOST")
         elif name == "tracking_reacquired":

@@ -124,6 +124,7 @@ class SessionResult:
     render: str = ""
     errors: list[str] = field(default_factory=list)
     startup: dict[str, float] = field(default_factory=dict)
+    tracker: dict = field(default_factory=dict)   # TrackerWatch.summary: port, datagrams, silences...
 
     def summary(self) -> dict:
         def med(v):
@@ -140,7 +141,8 @@ class SessionResult:
                 "stages_ms_median": {k: med(v) for k, v in self.timings.items()},
                 "command_to_strike_frames_max": max(self.command_latency_frames, default=None),
                 "render": self.render, "errors": self.errors,
-                "first_frame_s": self.startup.get("first_frame"), "startup_s": dict(self.startup)}
+                "first_frame_s": self.startup.get("first_frame"), "startup_s": dict(self.startup),
+                "tracker": dict(self.tracker)}
 
 
 class SessionError(RuntimeError):
@@ -191,6 +193,8 @@ class Session:
         self.stop_reason = ""
         self._threads: list = []
         self.startup = StartupMarks()   # seconds from the process start to each step of the set-up
+        self.announce: Callable[[str], None] | None = None   # start-up lines for the operator (run: stderr)
+        self.tracker_watch = None
 
     def stop(self, reason: str = "stopped") -> None:
         if not self._stop.is_set():
@@ -270,18 +274,32 @@ class Session:
 
     def _start_tracker(self):
         from vrfighter.drivers.receiver import Receiver
+        from vrfighter.drivers.sources import AllowedHostsError
+
+        from .tracker_watch import TrackerWatch, listen_interface, source_filter
         o, tc = self.options, self.rig.tracker
         port = o.port if o.port is not None else (0 if o.sim else tc.port)
-        allowed = ["127.0.0.1"] if o.sim else (list(tc.allowed_hosts) or None)
         controller = None if o.sim else (tc.controller or None)
+        group = None if o.sim else tc.multicast_group
         try:
-            self.receiver = Receiver(port=port, multicast_group=None if o.sim else tc.multicast_group,
-                                     interface=tc.interface, allowed_sources=allowed,
-                                     lost_after=max(0.25, 5.0 / tc.rate_hz), firewall_to=controller)
+            sources = source_filter(tc, o.sim)
+        except AllowedHostsError as err:
+            raise SessionError(f"rig: tracker.{err}") from None
+        interface = listen_interface(tc, sources, o.sim)
+        try:
+            self.receiver = Receiver(port=port, multicast_group=group, interface=interface,
+                                     allowed_sources=sources, lost_after=max(0.25, 5.0 / tc.rate_hz),
+                                     firewall_to=controller)
         except OSError as err:
             raise SessionError(f"tracker: cannot listen on UDP port {port}: {err}") from None
         self.receiver.start()
         self._threads.append(self.receiver)
+        self.tracker_watch = TrackerWatch(self.receiver, sources, self.clock(), port=self.receiver.port,
+                                          interface=interface, multicast_group=group, sim=o.sim)
+        for line in self.tracker_watch.start_lines():
+            (self.announce or log.info)(line)
+            if line.startswith("warning:"):
+                self.notes.append(line[len("warning: "):])
         self.controller = None
         if o.sim:
             self._start_sim(self.receiver.port)
@@ -537,6 +555,7 @@ class Session:
         fighter, animator, head, receiver, worker, bus = (self.fighter, self.animator, self.head, self.receiver,
                                                           self.worker, self.bus)
         board = StatusBoard()
+        watch = self.tracker_watch
         timings = {k: [] for k in TIMING_KEYS}
         frame_ms: list[float] = []
         latency_ms: list[float] = []
@@ -614,6 +633,10 @@ class Session:
                     last_datagram_at = rec.arrival
                     latency = (frame_start - rec.arrival) * 1e3
                     latency_ms.append(latency)
+                for name, fields in watch.tick(self.clock(), rec if fresh else None):
+                    emit(name, t, fields)
+                    if name != "tracker_status" and self.announce is not None and not is_tty:
+                        self.announce(f"tracker: {fields['message']}")
                 b = self.clock()
                 # ---- head
                 if fresh:
@@ -662,7 +685,8 @@ class Session:
                 if renderer is not None:
                     try:
                         hud = HudState(frame_ms[-1] if frame_ms else None, head_state.status.value,
-                                       out.state.value, animator.character, last_error_m)
+                                       out.state.value, animator.character, last_error_m,
+                                       alarm=watch.alarm_lines())
                         renderer.draw(frame.positions, frame.parents, animator.character,
                                       eyes_or_rest(head_state, self.rig.head.rest_position_m, self.rig.glasses.ipd_m),
                                       head_state.target, out.target_room, hud)
@@ -691,14 +715,19 @@ class Session:
                     self.on_frame(self, k, t)
                 if is_tty and t >= console_due:
                     console_due = t + 0.25
+                    watch.update_board(board, self.clock())
                     self._console(board, t, head_state, out, frame_ms, receiver)
                 k += 1
         except KeyboardInterrupt:
             self.stop("Ctrl-C")
         duration = self.clock() - self.t0
+        tracker = watch.summary(self.clock())
+        slog.event("tracker_status", t=duration, final=True, **tracker)
+        if not tracker["ever_received"]:
+            errors.append(tracker["message"])
         return SessionResult(slog.path, k, duration, counts["strikes"], counts["hits"], counts["misses"],
                              self.stop_reason or "stopped", timings, frame_ms, latency_ms, cmd_latency,
-                             getattr(self, "render_info", ""), errors, dict(self.startup.marks))
+                             getattr(self, "render_info", ""), errors, dict(self.startup.marks), tracker)
 
     def _trigger_rows(self, trigger) -> dict:
         """``{"triggers": [[event, code, requested_t, sent_t, error], ...]}`` for the markers the

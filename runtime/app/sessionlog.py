@@ -12,7 +12,11 @@ started):
   frame, metres, radians; optional timings ``frame_ms``, ``behaviour_ms``, ``adapt_ms``...);
 - **events**, :data:`EVENTS`: ``command``, ``selection``, ``strike_start``, ``hit``, ``miss``
   (both with ``limb``, ``error_m``, ``head_distance_m``), ``tracking_lost``,
-  ``tracking_reacquired``, ``character``.
+  ``tracking_reacquired``, ``character``; the tracker's stream: ``tracker_silent`` /
+  ``tracker_back`` (``message``, ``port``, ``interface``; the silent one also ``alarm``) and
+  ``tracker_status`` once a second (``state``, ``rate_hz``, ``markers``, ``st``, ``latency_ms``
+  the ``ts2`` exposure-to-send delay, ``datagrams``, ``rejected_sources``; the last one
+  ``final: true`` with ``ever_received``).
 
 Durability: the file is line-buffered (each row reaches the kernel when it is written, so a
 ``kill -9`` of the rig loses nothing already logged), and a sync thread ``fsync``s it every
@@ -44,7 +48,7 @@ log = logging.getLogger("vrfighter.sessionlog")
 FORMAT = "vrfighter-session"
 LOG_VERSION = 1
 EVENTS = ("command", "selection", "strike_start", "hit", "miss", "tracking_lost",
-          "tracking_reacquired", "character")
+          "tracking_reacquired", "character", "tracker_silent", "tracker_back", "tracker_status")
 """The event names a session log carries besides ``header`` and ``frame``."""
 ROW_KINDS = ("header", "frame") + EVENTS
 DEFAULT_SYNC_INTERVAL_S = 0.5

@@ -14,8 +14,13 @@ loopback. Without a display (no ``DISPLAY``/``WAYLAND_DISPLAY``) ``--sim`` runs 
 summarised by ``vrfighter report`` into ``--report DIR`` (default: beside the log) and the
 summary is printed. See :mod:`vrfighter.runtime.app.session` for the threads and the frame loop.
 
+Without ``--sim`` it prints the UDP port and interface it listens on and whom it accepts; while
+no datagram arrives (none within 2 s of the start, or none for 1 s) the console panel and the
+operator view show an alarm with the likely causes, and the log records ``tracker_silent`` /
+``tracker_back``.
+
 Exit codes: 0 the session ran (whatever happened in it), 2 bad options or data, 1 a device or
-socket could not be opened.
+socket could not be opened, 3 the tracker never delivered a datagram.
 """
 
 from __future__ import annotations
@@ -120,6 +125,7 @@ def run(args) -> int:
         length = f", {options.duration_s:g} s" if options.duration_s else ", until q / Ctrl-C"
         print(f"vrfighter run: rig {options.rig}, {what}, {pace}{script}{length}", file=sys.stderr, flush=True)
     session = Session(options, out=sys.stdout)
+    session.announce = lambda line: print(line, file=sys.stderr, flush=True)
     try:
         result = session.run()
     except (SessionError, ScriptError) as err:
@@ -145,7 +151,31 @@ def run(args) -> int:
         sys.stdout.write("\n")
     else:
         print(format_summary(summary))
-    return 0
+    return _tracker_exit(summary)
+
+
+def _tracker_exit(summary: dict) -> int:
+    """3 when the tracker never delivered a datagram (said on stderr), else 0."""
+    tracker = summary.get("tracker") or {}
+    if tracker.get("ever_received", True):
+        return 0
+    print(f"error: {tracker.get('message') or 'the tracker never delivered a datagram'}", file=sys.stderr)
+    return 3
+
+
+def _tracker_text(s: dict) -> str:
+    """``tracker: UDP port 5000 (all interfaces (IPv4)): 180 datagrams, 1 silence, ...``."""
+    t = s.get("tracker") or {}
+    if not t:
+        return ""
+    head = f"tracker: UDP port {t.get('port')} ({t.get('interface')}), accepting {t.get('allowed')}: "
+    if not t.get("ever_received"):
+        head += "NEVER DELIVERED"
+    else:
+        head += f"{t.get('datagrams')} datagrams, {t.get('silences')} silence(s)"
+    if t.get("rejected_sources"):
+        head += f"; {t['rejected_sources']} from other hosts dropped"
+    return head
 
 
 def _error_text(s: dict) -> str:
@@ -170,9 +200,12 @@ def format_summary(s: dict) -> str:
              f"render {s['render']}",
              f"strikes {s['strikes']}: {s['hits']} hits, {s['misses']} misses" + _error_text(s),
              f"frame time median {s['frame_ms_median']} ms, p99 {s['frame_ms_p99']} ms, max {s['frame_ms_max']} ms; "
-             f"tracker-to-frame {s['tracker_to_frame_ms_median']} ms median",
+             f"tracker-to-frame {s['tracker_to_frame_ms_median']} ms median"
+             if s.get("tracker_to_frame_ms_median") is not None else "tracker-to-frame: no tracker data",
              _startup_text(s),
              f"log: {s['log']}"]
+    if _tracker_text(s):
+        lines.insert(3, _tracker_text(s))
     if s.get("report"):
         lines.append(f"report: {s['report']} (summary {s['report_summary']})")
     if s.get("report_error"):

@@ -78,6 +78,9 @@ def register(sub) -> None:
     run = p.add_argument_group("run")
     run.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: "
                      "until interrupted, or the end of a replay)")
+    run.add_argument("--pause", action="append", default=[], metavar="START:END",
+                     help="send nothing from START to END seconds (END may be 'inf': stop sending); "
+                          "repeatable; the receiver's tracker alarm can be tried with it")
     run.add_argument("--replay", metavar="RECORDING", help="resend a recording from "
                      "`vrfighter tracker record` with its timing (motion options are ignored)")
     run.add_argument("--truth", metavar="CSV", help="write the true head pose of every frame made "
@@ -236,11 +239,15 @@ def run_sim(args) -> int:
     """Exit 0 after the run, 2 for a bad option or file, 1 when a socket cannot be opened."""
     from vrfighter.sim.command_server import CommandServer, ControllerState
     from vrfighter.sim.head_motion import HeadTrackError, motion_from_name
-    from vrfighter.sim.sender import SendStats, UdpSender
+    from vrfighter.sim.sender import SendStats, UdpSender, parse_pause, paused_items
     from vrfighter.sim.tracker import SimTracker, replay_items, run_stream, seconds_of_day, stream_items
 
     try:
         command_port = check_options(args)
+        try:
+            pauses = [parse_pause(text) for text in args.pause]
+        except ValueError as err:
+            raise UsageError(f"--pause {err}") from None
         if args.replay:
             records, tracker = load_replay(args.replay), None
         else:
@@ -300,6 +307,8 @@ def run_sim(args) -> int:
             if tracker is not None:     # ts of frame 0 = the wall clock when sending starts
                 tracker.ts_origin = seconds_of_day(time.time())
 
+        if pauses:
+            items = paused_items(items, pauses)
         stop = threading.Event()
         resources.callback(_install_sigterm(stop))
         stats = SendStats()

@@ -30,6 +30,7 @@ class HudState:
     fighter: str = "n/a"
     character: str = "n/a"
     strike_error_m: float | None = None
+    alarm: tuple[str, ...] = ()   # e.g. the tracker's alarm, already wrapped; shown below the rest
 
     def lines(self) -> list[str]:
         """The text lines, top to bottom (ASCII)."""
@@ -40,7 +41,7 @@ class HudState:
             frame = f"frame    {self.frame_time_ms:.1f} ms ({fps:.0f}/s)"
         error = "n/a" if self.strike_error_m is None else f"{self.strike_error_m * 1000.0:.0f} mm"
         return [frame, f"tracker  {self.tracker}", f"fighter  {self.fighter}",
-                f"character {self.character}", f"strike error {error}"]
+                f"character {self.character}", f"strike error {error}", *self.alarm]
 
 
 def _glyph_atlas(size: int):
