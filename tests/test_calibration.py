@@ -487,7 +487,7 @@ def test_rig_check_command(tmp_path, capsys):
     assert "ok - rig 'wall'" in capsys.readouterr().out
     bad = tmp_path / "bad.toml"
     bad.write_text(open(load_rig("wall").source).read().replace("ipd_mm = 63.0", "ipd_mm = 2000.0"))
-    assert run_cli("rig", "check", str(bad), "--json") == 1
+    assert run_cli("rig", "check", str(bad), "--json") == 2
     report = json.loads(capsys.readouterr().out)
     assert report["ok"] is False
     assert report["problems"] == [{"field": "glasses.ipd_mm",

@@ -122,7 +122,7 @@ def render_status(s: ConsoleStatus, width: int = PANEL_WIDTH) -> str:
         f"tracker   {tracker:<9} {_num(s.tracker_rate_hz, '5.1f', ' Hz')}   head {_vec(s.head_target)}",
     ]
     if s.tracker_detail:
-        lines.append(f"          {s.tracker_detail}")
+        lines += textwrap.wrap(s.tracker_detail, width, initial_indent=" " * 10, subsequent_indent=" " * 10)
     if s.tracker_alarm:
         lines += textwrap.wrap(s.tracker_alarm, width, initial_indent="ALARM     ",
                                subsequent_indent="          ")

@@ -50,7 +50,9 @@ def summary(rig) -> dict:
         "name": rig.name, "description": rig.description, "file": rig.source,
         "tracker": {"port": rig.tracker.port, "multicast_group": rig.tracker.multicast_group,
                     "calibration": rig.tracker.calibration, "glasses_body_id": rig.tracker.glasses_body_id,
-                    "allowed_hosts": list(rig.tracker.allowed_hosts)},
+                    "allowed_hosts": list(rig.tracker.allowed_hosts), "controller": rig.tracker.controller,
+                    "accepted_senders": None if rig.tracker.resolved_sources is None
+                    else list(rig.tracker.resolved_sources)},
         "glasses": {"markers": rig.glasses.count, "ipd_mm": rig.glasses.ipd_mm,
                     "signature_gap_mm": round(float(np.diff(sig).min()), 3) if len(sig) > 1 else None},
         "display": {"stereo": rig.display.stereo, "refresh_hz": rig.display.refresh_hz},
@@ -60,7 +62,9 @@ def summary(rig) -> dict:
 
 
 def run_check(args) -> int:
-    """``rig check``: exit 0 when valid (warnings allowed), 1 when not."""
+    """``rig check``: exit 0 when valid (warnings allowed), 2 when the file is not (every problem
+    named by its field, e.g. an ``allowed_hosts`` host name that does not resolve), 1 when a
+    device table is."""
     from vrfighter.rig.device_tables import device_problems
     from vrfighter.rig.rigfile import RigFileError, load_rig
 
@@ -74,7 +78,7 @@ def run_check(args) -> int:
             sys.stdout.write("\n")
         else:
             print(str(err), file=sys.stderr)
-        return 1
+        return 2
     device = device_problems(rig)
     ok = not device
     if args.json:
@@ -88,6 +92,10 @@ def run_check(args) -> int:
     t = s["tracker"]
     print(f"  tracker: UDP {t['port']}" + (f" multicast {t['multicast_group']}" if t["multicast_group"] else "")
           + f", {t['calibration']} calibration, glasses body {t['glasses_body_id']}")
+    senders = t.get("accepted_senders")
+    if senders is not None:
+        print("  tracker data accepted from: " + ("any host (allowed_hosts = [\"any\"])" if senders == ["any"]
+                                                  else ", ".join(senders) or "no host"))
     g = s["glasses"]
     print(f"  glasses: {g['markers']} markers (signature gap {g['signature_gap_mm']} mm), IPD {g['ipd_mm']:g} mm")
     print(f"  display: {s['display']['stereo']} at {s['display']['refresh_hz']:g} Hz")
