@@ -119,6 +119,11 @@ def test_a_stranger_is_dropped_the_alarm_shows_and_a_never_delivered_session_exi
     assert all(e.get("fr") is None for e in events if e["event"] == "frame")   # no forged frame got in
     final = [e for e in events if e["event"] == "tracker_status" and e.get("final")]
     assert len(final) == 1 and final[0]["ever_received"] is False
+    from vrfighter.runtime.app.report import summarize
+    from vrfighter.runtime.app.sessionlog import read_log
+    report = summarize(read_log(run.log))
+    assert report["tracker"]["ever_received"] is False and report["tracker"]["silent_alarms"] == 1
+    assert any(p.startswith(f"tracker: no datagram arrived on UDP port {port}") for p in report["problems"])
 
 
 def test_a_host_name_and_an_ipv6_entry_deliver_with_silent_then_back(tmp_path, mocap_dir):

@@ -15,7 +15,9 @@ Pure part: :func:`strikes_of` pairs each ``strike_start`` with its ``selection``
 ``summary.json``: ``strikes``, ``hits``, ``misses``, ``unresolved`` (strikes without a result),
 ``hit_error_m`` / ``head_distance_m`` / ``frame_time_ms`` / ``search_ms`` / ``adapt_ms``
 (``median``, ``p99``, ``max``, ``count``), ``by_limb``, ``events`` (count per name),
-``duration_s``, ``frames``, ``log``, ``problems`` (dropped lines).
+``duration_s``, ``frames``, ``log``, ``problems`` (dropped lines; a tracker that never delivered),
+``tracker`` (the last ``tracker_status`` row: ``ever_received``, ``datagrams``, ``port``...,
+and ``silent_alarms``; None for a log without one).
 """
 
 from __future__ import annotations
@@ -144,8 +146,32 @@ def summarize(contents: LogContents) -> dict:
         "events": events,
         "tracking_lost": events.get("tracking_lost", 0),
         "characters": [r.get("character") or r.get("to") for r in contents.events("character")],
-        "problems": list(contents.problems),
+        "problems": list(contents.problems) + tracker_problems(contents),
+        "tracker": tracker_summary(contents),
     }
+
+
+def tracker_summary(contents: LogContents) -> dict | None:
+    """The tracker's stream as the log's last ``tracker_status`` row (``final``) has it, plus
+    the count of ``tracker_silent`` alarms; None for a log without tracker rows."""
+    final = [r for r in contents.events("tracker_status") if r.get("final")]
+    silent = len(contents.events("tracker_silent"))
+    if not final and not silent:
+        return None
+    last = final[-1] if final else {}
+    return {"ever_received": last.get("ever_received"), "datagrams": last.get("datagrams"),
+            "port": last.get("port"), "interface": last.get("interface"),
+            "rejected_sources": last.get("rejected_sources"), "silent_alarms": silent}
+
+
+def tracker_problems(contents: LogContents) -> list[str]:
+    """``tracker: no datagram ...`` when the session never received one (issue 18: such a
+    session used to report no problem)."""
+    t = tracker_summary(contents)
+    if t is None or t["ever_received"] is not False:
+        return []
+    return [f"tracker: no datagram arrived on UDP port {t['port']} ({t['interface']}) in the whole session"
+            + (f"; {t['rejected_sources']} from other hosts were dropped" if t.get("rejected_sources") else "")]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -376,5 +402,7 @@ def format_summary(summary: dict) -> str:
              f"frame time {ms(summary['frame_time_ms'])}",
              f"search time {ms(summary['search_ms'])}; adaptation {ms(summary['adapt_ms'])}",
              f"tracking lost {summary['tracking_lost']} times"]
+    if summary.get("tracker") and summary["tracker"].get("silent_alarms"):
+        lines.append(f"tracker silent {summary['tracker']['silent_alarms']} times")
     lines += [f"warning: {p}" for p in summary["problems"]]
     return "\n".join(lines)
