@@ -129,10 +129,12 @@ def _frames(args, rig) -> tuple[list, list]:
 
 def _receive(rig, seconds: float) -> tuple[list, list]:
     from vrfighter.drivers.receiver import Receiver
+    from vrfighter.runtime.app.tracker_watch import listen_interface, source_filter
     t = rig.tracker
     frames, times = [], []
     try:
-        receiver = Receiver(t.port, t.multicast_group, t.interface, list(t.allowed_hosts) or None,
+        sources = source_filter(t, sim=False)     # as `run`: the controller only, unless "any"
+        receiver = Receiver(t.port, t.multicast_group, listen_interface(t, sources, False), sources,
                             firewall_to=t.controller)
     except (OSError, ValueError) as err:
         raise UsageError(f"cannot listen on UDP port {t.port}: {err}") from None
@@ -144,7 +146,8 @@ def _receive(rig, seconds: float) -> tuple[list, list]:
                 frames.append(got.frame)
                 times.append(got.arrival)
     if not frames:
-        raise UsageError(f"no tracker data on UDP port {t.port} within {seconds:g} s (is DTrack sending?)")
+        raise UsageError(f"no tracker data on UDP port {t.port} within {seconds:g} s from "
+                         f"{sources.describe()} (is DTrack sending? is the controller in allowed_hosts?)")
     return frames, times
 
 
