@@ -166,3 +166,28 @@ def test_rig_check_names_a_host_that_does_not_resolve(tmp_path):
                        timeout=60)
     assert p.returncode == 2
     assert "tracker.allowed_hosts[0]: host 'no-such-host.invalid' does not resolve" in p.stderr
+
+
+def test_sim_tracker_pause_sends_nothing_in_the_window(tmp_path):
+    """The simulator can stand in for a stalled controller: `--pause 0.5:1.0` leaves a gap."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx:
+        rx.bind(("127.0.0.1", 0))
+        rx.settimeout(5.0)
+        p = subprocess.Popen([sys.executable, "-m", "vrfighter", "sim-tracker", "--port", str(rx.getsockname()[1]),
+                              "--duration", "1.5", "--pause", "0.5:1.0", "--command-port", "off", "--json",
+                              "--quiet"], stdout=subprocess.PIPE, text=True, cwd=tmp_path)
+        times = []
+        try:
+            rx.recv(4096)
+            times.append(time.monotonic())
+            rx.settimeout(1.5)
+            while True:
+                rx.recv(4096)
+                times.append(time.monotonic())
+        except socket.timeout:
+            pass
+        out, _ = p.communicate(timeout=30)
+    stats = json.loads(out)
+    assert p.returncode == 0 and stats["sent"] == 60 and stats["lost"] == 30
+    gaps = [b - a for a, b in zip(times, times[1:])]
+    assert len(times) == 60 and max(gaps) >= 0.45

@@ -135,6 +135,7 @@ def test_the_rig_resolves_its_senders_when_it_loads():
 def test_sim_mode_takes_the_simulator_and_ipv6_entries_get_a_dual_stack_socket():
     wall = parse_rig(WALL)
     assert source_filter(wall.tracker, sim=True).allows("127.0.0.1")
+    assert listen_interface(wall.tracker, source_filter(wall.tracker, sim=True), sim=True) == "127.0.0.1"
     assert not source_filter(wall.tracker, sim=True).allows("127.0.0.2")
     v4 = source_filter(wall.tracker, sim=False)
     assert listen_interface(wall.tracker, v4, sim=False) is None

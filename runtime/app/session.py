@@ -12,6 +12,10 @@ Threads::
 - **tracker**: a :class:`vrfighter.drivers.receiver.Receiver` on the rig's port (``--sim``: a free
   loopback port, with :class:`vrfighter.sim.tracker.SimTracker` sending real DTrack datagrams to it from
   its own thread, exactly as the wall's controller would); each frame takes the newest datagram.
+- **tracker health**: :class:`vrfighter.runtime.app.tracker_watch.TrackerWatch` (the rig's allow-list:
+  the controller only unless ``allowed_hosts = ["any"]``; an alarm on the console and the HUD when
+  no datagram came within 2 s of the start or for 1 s; ``tracker_silent`` / ``tracker_back`` /
+  ``tracker_status`` in the log; :attr:`SessionResult.tracker` says whether any ever came).
 - **head**: :class:`vrfighter.rig.head.HeadTracker` (markers -> filtered head target, eyes).
 - **behaviour**: :class:`vrfighter.runtime.app.fighter.Fighter` (guard, step, turn, strike, recover, hold).
 - **retrieval**: :class:`vrfighter.runtime.app.search_worker.SearchWorker` runs

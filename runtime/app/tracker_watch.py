@@ -4,7 +4,8 @@ whether the controller's stream is arriving (the alarm the operator sees).
 - :func:`source_filter` is the receiver's allow-list for a rig's ``[tracker]``: what the rig file
   resolved when it loaded (``allowed_hosts``, else the ``controller`` alone; ``["any"]`` only
   when the file says so), ``127.0.0.1`` with the simulator.
-- :func:`listen_interface`: the rig's ``interface``; when it names none and the allow-list holds
+- :func:`listen_interface`: the rig's ``interface`` (the simulator: loopback); when it names none
+  and the allow-list holds
   an IPv6 address, ``"::"`` (one dual-stack socket: IPv6 senders and IPv4 ones as
   ``::ffff:a.b.c.d``, which compare as IPv4).
 - :class:`TrackerWatch` wraps the pure :class:`vrfighter.drivers.dtrack.health.TrackerHealth`
@@ -44,7 +45,9 @@ def source_filter(tracker, sim: bool) -> SourceFilter:
 
 def listen_interface(tracker, sources: SourceFilter, sim: bool) -> str | None:
     """The address to bind (None: all IPv4 interfaces); see the module docstring."""
-    if tracker.interface or sim or tracker.multicast_group:
+    if sim:   # the simulator sends over loopback: nobody else on the network needs to reach us
+        return tracker.interface or "127.0.0.1"
+    if tracker.interface or tracker.multicast_group:
         return tracker.interface
     if sources.addresses and any(a.version == 6 for a in sources.addresses):
         return "::"
