@@ -285,6 +285,8 @@ class Rig:
     description: str = ""
     source: str | None = field(default=None, compare=False)
     warnings: tuple[str, ...] = field(default=(), compare=False)
+    #: the ``[cluster]`` table (:class:`vrfighter.rig.cluster.ClusterConfig`), None without one
+    cluster: Any = None
 
     def screen(self, name: str) -> Screen:
         for s in self.screens:

@@ -552,6 +552,24 @@ def _read_codes(c: Checker, table, where: str) -> dict[str, int] | None:
     return out if ok else None
 
 
+def _read_cluster(c: Checker, doc: Mapping, source: str | None):
+    """``[cluster]`` (:mod:`vrfighter.rig.cluster`): its problems join the file's, each named
+    ``cluster.<field>``; node screens are checked against the file's ``[[screens]]`` names."""
+    if "cluster" not in doc:
+        return None
+    from .cluster import ClusterConfigError, cluster_from_dict
+
+    screens = doc.get("screens")
+    names = [s.get("name") for s in screens if isinstance(s, Mapping)] if isinstance(screens, list) else []
+    try:
+        return cluster_from_dict(doc["cluster"], [n for n in names if isinstance(n, str)],
+                                 Path(source).parent if source else None)
+    except ClusterConfigError as err:
+        for where, reason in err.problems:
+            c.bad(where, reason)
+        return None
+
+
 # ---------------------------------------------------------------------------------------------
 # entry points
 
@@ -561,7 +579,7 @@ def rig_from_dict(doc: Mapping, source: str | None = None) -> Rig:
     if not isinstance(doc, Mapping):
         raise RigFileError([Problem("", "the rig file must be a TOML table")], source)
     c.unknown(doc, {"rig", "tracker", "glasses", "head", "display", "screens", "fighter", "supervisor",
-                    "log", "devices"}, "")
+                    "log", "devices", "cluster"}, "")
     meta = c.table(doc, "rig", "rig") or {}
     c.unknown(meta, {"name", "description", "schema"}, "rig")
     name = c.get(meta, "name", "rig", "str", "") or ""
@@ -580,12 +598,13 @@ def rig_from_dict(doc: Mapping, source: str | None = None) -> Rig:
     supervisor = _read_supervisor(c, doc)
     log = _read_log(c, doc)
     devices = _read_devices(c, doc)
+    cluster = _read_cluster(c, doc, source)
     if c.problems:
         raise RigFileError(c.problems, source)
     if source and not name:
         name = Path(source).stem
     return Rig(tracker, glasses, display, screens, head, fighter, supervisor, log, devices, name,
-               description, source, tuple(c.warnings))
+               description, source, tuple(c.warnings), cluster)
 
 
 def parse_rig(text: str, source: str | None = None) -> Rig:

@@ -75,6 +75,8 @@ def dump_rig(rig: Rig, header: str | None = None) -> str:
     _display(w, rig)
     _fighter_supervisor_log(w, rig)
     _devices(w, rig.devices)
+    if rig.cluster is not None:
+        _cluster(w, rig.cluster)
     return "\n".join(out) + "\n"
 
 
@@ -215,6 +217,36 @@ def _devices(w, devices: Devices) -> None:
             w(f"[devices.{name}.{k}]")
             for kk, vv in table.items():
                 w(f"{_key(kk)} = {_fmt(vv)}")
+
+
+def _cluster(w, c) -> None:
+    """``[cluster]``, ``[cluster.nodes]`` and ``[cluster.keys]`` (:mod:`vrfighter.rig.cluster`)."""
+    ms = lambda v: _fmt(round(float(v) * 1000.0, 6))  # noqa: E731
+    w("")
+    w("# CAVE render nodes over ZeroMQ: the master's address and ports, the swap barrier's timing")
+    w("[cluster]")
+    w(f"master = {_fmt(c.master)}")
+    if c.interface:
+        w(f"interface = {_fmt(c.interface)}")
+    w(f"state_port = {c.state_port}")
+    w(f"control_port = {c.control_port}")
+    w(f"barrier = {_fmt(c.barrier)}")
+    if c.swap_deadline_given:
+        w(f"swap_deadline_ms = {ms(c.swap_deadline_s)}")
+    w(f"node_wait_ms = {ms(c.node_wait_s)}")
+    w(f"heartbeat_ms = {ms(c.heartbeat_s)}")
+    w(f"lost_after_ms = {ms(c.lost_after_s)}")
+    w("")
+    w("[cluster.nodes]   # node name -> the screens it drives")
+    for name, screens in c.nodes.items():
+        w(f"{_key(name)} = {_fmt(list(screens))}")
+    if c.keys is not None:
+        w("")
+        w("[cluster.keys]")
+        for key in ("master_public", "master_secret", "nodes_public", "node_secret"):
+            v = getattr(c.keys, key)
+            if v is not None:
+                w(f"{key} = {_fmt(str(v))}")
 
 
 def save_rig(rig: Rig, path: str | os.PathLike, header: str | None = None, backup: bool = True) -> Path | None:

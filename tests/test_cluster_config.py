@@ -1,5 +1,5 @@
-"""The proposed ``[cluster]`` table of the rig file: defaults, validation naming the field, and
-loading a rig file that has one (the table is taken out before the rig file is validated)."""
+"""The rig file's ``[cluster]`` table: defaults, validation naming the field, and loading a rig
+file that has one (the rig reads it into ``Rig.cluster``; the shipped cave has one)."""
 
 from __future__ import annotations
 
@@ -56,15 +56,49 @@ def test_errors_name_the_field(table, field):
     assert str(err.value).startswith(f"cave.toml: {field}")
 
 
-def test_a_rig_file_with_a_cluster_table_loads(tmp_path):
+def cave_without_cluster() -> str:
     text = (shipped_dir() / "cave.toml").read_text()
+    return text[:text.index("\n[cluster]")] + "\n"
+
+
+def test_a_rig_file_with_a_cluster_table_loads(tmp_path):
     path = tmp_path / "cave-cluster.toml"
-    path.write_text(text + '\n[cluster]\nmaster = "10.1.2.3"\n\n[cluster.nodes]\nfront = ["front"]\nsides = ["left", "right"]\n')
+    path.write_text(cave_without_cluster() + '\n[cluster]\nmaster = "10.1.2.3"\n\n[cluster.nodes]\n'
+                    'front = ["front"]\nsides = ["left", "right"]\n')
     rig, cluster = load_rig_and_cluster(path)
     assert [s.name for s in rig.screens] == SCREENS
     assert cluster.master == "10.1.2.3" and dict(cluster.nodes) == {"front": ("front",), "sides": ("left", "right")}
-    rig, cluster = load_rig_and_cluster("cave")          # no table: the defaults
-    assert cluster.node_of_screen("floor") == "floor"
+    assert rig.cluster == cluster
+    plain = tmp_path / "plain.toml"
+    plain.write_text(cave_without_cluster())
+    rig, cluster = load_rig_and_cluster(plain)           # no table: the defaults
+    assert rig.cluster is None and cluster.node_of_screen("floor") == "floor"
+
+
+def test_the_shipped_cave_has_a_loopback_cluster_one_node_per_screen():
+    rig, cluster = load_rig_and_cluster("cave")
+    assert cluster.master == "127.0.0.1" and cluster.barrier
+    assert dict(cluster.nodes) == {s: (s,) for s in SCREENS}
+    assert not cluster.swap_deadline_given              # the session takes half its frame period
+
+
+def test_a_bad_cluster_table_is_a_rig_file_error_naming_the_field(tmp_path):
+    from vrfighter.rig.rigfile import RigFileError, load_rig
+
+    path = tmp_path / "bad.toml"
+    path.write_text(cave_without_cluster() + '\n[cluster]\nstate_port = 99999\nbogus = 1\n\n[cluster.nodes]\n'
+                    'front = ["frnt"]\n')
+    with pytest.raises(RigFileError) as err:
+        load_rig(path)
+    assert {"cluster.state_port", "cluster.bogus", "cluster.nodes.front[0]"} <= set(err.value.fields)
+    assert f"{path}: cluster.state_port" in str(err.value)
+
+
+def test_rig_may_not_import_the_cluster_package():
+    import vrfighter.rig.cluster as module
+
+    text = open(module.__file__).read()
+    assert "runtime" not in text.split('"""', 2)[2]
 
 
 def test_without_pyzmq_the_node_command_says_so_in_one_line(tmp_path):

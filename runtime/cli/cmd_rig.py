@@ -20,7 +20,8 @@ def register(sub) -> None:
     rsub = rig.add_subparsers(dest="rig_command", metavar="ACTION")
     rsub.required = True
     check = rsub.add_parser("check", help="validate a rig file; every problem names its field")
-    check.add_argument("file", metavar="FILE", help="a rig file, or a shipped rig's name")
+    check.add_argument("file", metavar="FILE", nargs="?", help="a rig file, or a shipped rig's name")
+    check.add_argument("--rig", dest="rig_file", metavar="FILE", help="the same as FILE (as `run --rig`)")
     check.add_argument("--json", action="store_true", help="print one JSON object")
     check.set_defaults(func=run_check)
     lst = rsub.add_parser("list", help="the shipped rig files")
@@ -56,7 +57,16 @@ def summary(rig) -> dict:
         "display": {"stereo": rig.display.stereo, "refresh_hz": rig.display.refresh_hz},
         "screens": screens,
         "devices": {name: getattr(rig.devices, name).enabled for name in DEVICE_FIELDS},
+        "cluster": _cluster_summary(rig.cluster),
     }
+
+
+def _cluster_summary(c) -> dict | None:
+    if c is None:
+        return None
+    return {"master": c.master, "interface": c.bind_host, "state_port": c.state_port,
+            "control_port": c.control_port, "barrier": c.barrier,
+            "nodes": {n: list(s) for n, s in c.nodes.items()}, "curve": c.keys is not None}
 
 
 def run_check(args) -> int:
@@ -64,6 +74,10 @@ def run_check(args) -> int:
     from vrfighter.rig.device_tables import device_problems
     from vrfighter.rig.rigfile import RigFileError, load_rig
 
+    args.file = args.file or getattr(args, "rig_file", None)
+    if not args.file:
+        print("error: rig check: give a rig file or shipped rig name (FILE or --rig FILE)", file=sys.stderr)
+        return 2
     try:
         rig = load_rig(args.file)
     except RigFileError as err:
@@ -96,6 +110,11 @@ def run_check(args) -> int:
               f"{sc['presenter']} on output {sc['output']}, rest head {sc['rest_head_distance_m']:g} m in front")
     enabled = [n for n, on in s["devices"].items() if on]
     print(f"  devices: {', '.join(enabled) if enabled else 'none enabled'}")
+    if s["cluster"]:
+        c = s["cluster"]
+        nodes = ", ".join(f"{n} -> {'+'.join(sc)}" for n, sc in c["nodes"].items())
+        print(f"  cluster: master {c['master']} (PUB {c['state_port']}, ROUTER {c['control_port']}), "
+              f"barrier {'on' if c['barrier'] else 'off'}, {'CURVE' if c['curve'] else 'no keys'}; nodes {nodes}")
     for w in rig.warnings:
         print(f"  warning: {w}")
     for d in device:
