@@ -104,6 +104,7 @@ class SessionOptions:
     console: bool = True
     eye_width_px: int = 640
     devices: bool = True
+    cluster: bool = False          # CAVE master: publish a frame state per frame to the render nodes
 
 
 @dataclass
@@ -124,6 +125,7 @@ class SessionResult:
     render: str = ""
     errors: list[str] = field(default_factory=list)
     startup: dict[str, float] = field(default_factory=dict)
+    cluster: dict | None = None    # the cluster master's figures (--cluster)
 
     def summary(self) -> dict:
         def med(v):
@@ -140,7 +142,8 @@ class SessionResult:
                 "stages_ms_median": {k: med(v) for k, v in self.timings.items()},
                 "command_to_strike_frames_max": max(self.command_latency_frames, default=None),
                 "render": self.render, "errors": self.errors,
-                "first_frame_s": self.startup.get("first_frame"), "startup_s": dict(self.startup)}
+                "first_frame_s": self.startup.get("first_frame"), "startup_s": dict(self.startup),
+                **({"cluster": self.cluster} if self.cluster is not None else {})}
 
 
 class SessionError(RuntimeError):
@@ -391,6 +394,7 @@ class Session:
             restore.append(self._install_signals())
             self._start_inputs(restore)
             renderer, window = self._start_render(errors)
+            self.cluster_link = self._start_cluster()
             self.startup.mark("render_ready")
             self.window = window
             # a full collection over the database, the retriever and the bodies stalls a frame for
@@ -412,6 +416,8 @@ class Session:
                     errors.append(f"stopping {type(thread).__name__}: {err}")
             if getattr(self, "_sim_thread", None) is not None:
                 self._sim_thread.join(2.0)
+            if getattr(self, "cluster_link", None) is not None:
+                self.cluster_link.close()
             if renderer is not None:
                 renderer.release()
             if window is not None:
@@ -476,10 +482,21 @@ class Session:
             except Exception as err:   # noqa: BLE001 - an absent device never stops the rig
                 log.info("devices: %s", err)
 
+    def _start_cluster(self):
+        """``--cluster``: this process is the CAVE master (:mod:`.cluster_link`); else None."""
+        if not self.options.cluster:
+            return None
+        from .cluster_link import ClusterLink, ClusterLinkError
+
+        try:
+            return ClusterLink.open(self.rig, self.rate_hz)
+        except ClusterLinkError as err:
+            raise SessionError(str(err)) from None
+
     def _start_render(self, errors: list[str]):
         o = self.options
         if not o.render:
-            self.render_info = "none (--no-render)"
+            self.render_info = "render nodes (--cluster)" if o.cluster else "none (--no-render)"
             return None, None
         from vrfighter.runtime.render.live import LiveRenderer
         stereo = o.stereo or self.rig.display.stereo
@@ -569,6 +586,9 @@ class Session:
                 if event is not None:
                     trigger.send(event)
 
+        link = getattr(self, "cluster_link", None)
+        if link is not None:
+            link.attach(emit, board.message)
         try:
             while not self._stop.is_set():
                 # ---- pace
@@ -669,6 +689,8 @@ class Session:
                     except Exception as err:   # noqa: BLE001 - a render error costs a picture, not the session
                         if len(errors) < 20:
                             errors.append(f"render t={t:.3f}: {err}")
+                if link is not None:
+                    self._publish(link, k, t, frame, head_state, out, frame_ms, last_error_m, errors)
                 f = self.clock()
                 if k == 0:
                     self.startup.mark("first_frame")
@@ -698,7 +720,27 @@ class Session:
         duration = self.clock() - self.t0
         return SessionResult(slog.path, k, duration, counts["strikes"], counts["hits"], counts["misses"],
                              self.stop_reason or "stopped", timings, frame_ms, latency_ms, cmd_latency,
-                             getattr(self, "render_info", ""), errors, dict(self.startup.marks))
+                             getattr(self, "render_info", ""), errors, dict(self.startup.marks),
+                             None if link is None else link.close())
+
+    def _publish(self, link, k, t, frame, head_state, out, frame_ms, last_error_m, errors) -> None:
+        """``--cluster``: frame ``k``'s state to the render nodes (never waits for them)."""
+        from vrfighter.runtime.render.hud import HudState
+        from vrfighter.runtime.render.live import eyes_or_rest
+
+        try:
+            character = self.animator.character
+            hud = HudState(frame_ms[-1] if frame_ms else None, head_state.status.value, out.state.value, character,
+                           last_error_m)
+            colour = getattr(self.characters.get(character), "colour", None)
+            link.publish(k, t, eyes_or_rest(head_state, self.rig.head.rest_position_m, self.rig.glasses.ipd_m),
+                         frame.positions, frame.parents, character, colour=colour, head_target=head_state.target,
+                         strike_target=out.target_room, hud=hud,
+                         scene={"paused": bool(out.paused), "follow": bool(out.follow), "fighter": out.state.value,
+                                "tracker": head_state.status.value})
+        except Exception as err:   # noqa: BLE001 - a failed publish costs the nodes a frame, not the session
+            if len(errors) < 20:
+                errors.append(f"cluster t={t:.3f}: {err}")
 
     def _trigger_rows(self, trigger) -> dict:
         """``{"triggers": [[event, code, requested_t, sent_t, error], ...]}`` for the markers the

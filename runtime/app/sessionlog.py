@@ -46,6 +46,9 @@ LOG_VERSION = 1
 EVENTS = ("command", "selection", "strike_start", "hit", "miss", "tracking_lost",
           "tracking_reacquired", "character")
 """The event names a session log carries besides ``header`` and ``frame``."""
+CLUSTER_EVENTS = ("node_joined", "node_ready", "node_lost", "cluster_error")
+"""``run --cluster``: the render nodes' membership (``node`` names the node; :mod:`.cluster_link`)."""
+EVENTS = EVENTS + CLUSTER_EVENTS
 ROW_KINDS = ("header", "frame") + EVENTS
 DEFAULT_SYNC_INTERVAL_S = 0.5
 DIGITS = 6   # decimals kept for positions and times (micrometres, microseconds)

@@ -15,11 +15,11 @@ import sys
 
 from vrfighter import __version__
 
-from . import (cmd_bench, cmd_calibrate, cmd_characters, cmd_data, cmd_db, cmd_devices, cmd_motion, cmd_query,
-               cmd_render, cmd_report, cmd_rig, cmd_run, cmd_sim, cmd_strike, cmd_strikes, cmd_tracker)
+from . import (cmd_bench, cmd_calibrate, cmd_characters, cmd_data, cmd_db, cmd_devices, cmd_motion, cmd_node,
+               cmd_query, cmd_render, cmd_report, cmd_rig, cmd_run, cmd_sim, cmd_strike, cmd_strikes, cmd_tracker)
 
-COMMANDS = (cmd_run, cmd_motion, cmd_characters, cmd_strikes, cmd_db, cmd_tracker, cmd_sim, cmd_rig, cmd_calibrate,
-            cmd_devices, cmd_render, cmd_report, cmd_data, cmd_bench)
+COMMANDS = (cmd_run, cmd_node, cmd_motion, cmd_characters, cmd_strikes, cmd_db, cmd_tracker, cmd_sim, cmd_rig,
+            cmd_calibrate, cmd_devices, cmd_render, cmd_report, cmd_data, cmd_bench)
 """The subcommands, in the order ``--help`` lists them."""
 
 MEMBERS = {cmd_db: (cmd_query.register_query,), cmd_motion: (cmd_strike.register_strike,)}

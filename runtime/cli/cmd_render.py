@@ -3,6 +3,7 @@
     vrfighter render-still [--rig FILE|NAME] [--character NAME] [--pose FILE:FRAME]
                            [--view wall|operator] [--stereo MODE] [--screen NAME]
                            [--size WxH] [--supersample N] [--json] --out frame.png
+    vrfighter render-still --rig cave --all-screens [--ppm N] --out cave.png
 
 The wall view is what the user sees on one screen of the rig (off-axis, from the eyes of a viewer
 at the rig's head rest position); the operator view is the supervisor's third-person camera with
@@ -10,7 +11,9 @@ the user's head, the strike target and the HUD. ``--pose`` takes a frame of a BV
 (relative paths are looked up in the data directory too), placed on the rig's fighter start
 position facing the user; without it a built-in mannequin stands there. ``--character`` picks
 the fighter's colour from the character library (``calibration/characters.toml``) or a palette
-name.
+name. ``--all-screens`` draws one frame on every screen (mono, from the eyes' midpoint) and lays
+them out unfolded around the main screen, as the CAVE's render nodes show it: the edges must meet
+(:func:`vrfighter.runtime.cluster.unfold.render_unfolded`).
 """
 
 from __future__ import annotations
@@ -43,6 +46,10 @@ def register(sub) -> None:
                         "at the screen's aspect; 1280x720 for the operator view)")
     parser.add_argument("--supersample", type=int, default=2, metavar="N",
                         help="render N times larger and average down (default: 2; 1 = exact pixels)")
+    parser.add_argument("--all-screens", action="store_true",
+                        help="every screen of the rig, laid out unfolded around the main one (a CAVE)")
+    parser.add_argument("--ppm", type=float, default=200.0, metavar="N",
+                        help="--all-screens: pixels per metre of screen (default: 200)")
     parser.add_argument("--out", required=True, metavar="PNG", help="output image")
     parser.add_argument("--json", action="store_true", help="print what was rendered as one JSON object")
     parser.set_defaults(func=run)
@@ -122,6 +129,8 @@ def run(args) -> int:
         else:
             positions, parents = mannequin(rig.fighter_position)
             pose = "built-in mannequin"
+        if args.all_screens:
+            return _all_screens(args, rig, positions, parents, colour, pose)
         screen = pick_screen(rig, args.screen) if args.view == "wall" else None
         state = still_state(positions, parents, rig, character=args.character, colour=colour)
         image = render_still(rig, state, view=args.view, stereo=args.stereo, size=size,
@@ -148,4 +157,29 @@ def run(args) -> int:
         where = f" of screen {info['screen']!r}" if info["screen"] else ""
         print(f"wrote {out} ({info['width']}x{info['height']}, {args.view} view{where}, "
               f"{args.stereo}, rig {rig.name!r}, pose {pose})")
+    return 0
+
+
+def _all_screens(args, rig, positions, parents, colour, pose) -> int:
+    """``--all-screens``: one frame on every screen, unfolded, to one PNG."""
+    from vrfighter.runtime.cluster.state import from_session
+    from vrfighter.runtime.cluster.unfold import render_unfolded
+    from vrfighter.runtime.render.still import save_png
+
+    if not 10.0 <= args.ppm <= 2000.0:
+        raise ValueError(f"--ppm {args.ppm:g}: expected 10..2000 pixels per metre")
+    name = args.character or "default"
+    state = from_session(0, 0.0, (rig.left_eye, rig.right_eye), positions, parents, name, colour=colour,
+                         head_target=rig.target)
+    image, placements = render_unfolded(rig.screens, state, ppm=args.ppm)
+    out = save_png(image, args.out)
+    info = {"out": str(out), "width": int(image.shape[1]), "height": int(image.shape[0]), "rig": rig.name,
+            "view": "unfolded", "pose": pose, "ppm": args.ppm,
+            "screens": [{"name": p.name, "x": p.x, "y": p.y, "width": p.width, "height": p.height} for p in placements]}
+    if args.json:
+        json.dump(info, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        print(f"wrote {out} ({info['width']}x{info['height']}, {len(placements)} screens unfolded: "
+              f"{', '.join(p.name for p in placements)}, rig {rig.name!r}, pose {pose})")
     return 0

@@ -3,7 +3,7 @@
     vrfighter run [--rig FILE] [--sim [--motion MODEL] [--hide START:END[:IDS]]] [--headless]
                   [--no-render] [--duration S] [--commands FILE] [--character NAME]
                   [--stereo MODE] [--view wall|operator] [--mode follow|fixed] [--log FILE]
-                  [--report DIR | --no-report] [--json]
+                  [--report DIR | --no-report] [--json] [--cluster [--render]]
 
 On the wall (``--rig wall``): the real tracker's datagrams on the rig's port, the stereo
 renderer full screen, the supervisor's keys on this terminal and in the window. ``--sim`` is the
@@ -13,6 +13,10 @@ loopback. Without a display (no ``DISPLAY``/``WAYLAND_DISPLAY``) ``--sim`` runs 
 ``--commands``/``--duration`` say otherwise, rendered offscreen. At the end the session log is
 summarised by ``vrfighter report`` into ``--report DIR`` (default: beside the log) and the
 summary is printed. See :mod:`vrfighter.runtime.app.session` for the threads and the frame loop.
+
+``--cluster`` (a CAVE, issue 22): this process is the master; it runs the tracker, fighter, console
+and log as ever and publishes one frame state per frame to the render nodes (``vrfighter node``)
+of the rig's ``[cluster]`` table instead of rendering (``--render``: as well).
 
 Exit codes: 0 the session ran (whatever happened in it), 2 bad options or data, 1 a device or
 socket could not be opened.
@@ -56,6 +60,10 @@ def register(sub) -> None:
     p.add_argument("--no-fetch", action="store_true",
                    help="do not download the default datasets when no data directory exists yet")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--cluster", action="store_true",
+                   help="CAVE master: publish each frame to the render nodes of the rig's [cluster] table "
+                        "(vrfighter node) instead of rendering here")
+    p.add_argument("--render", action="store_true", help="--cluster: render here as well")
     p.set_defaults(func=run)
 
 
@@ -75,8 +83,10 @@ def options_from_args(args, env=os.environ):
     if args.sim and headless and commands is None:
         commands = str(DEMO_SCRIPT)
         duration = DEMO_DURATION_S if duration is None else duration
+    cluster = bool(getattr(args, "cluster", False))
+    render = not args.no_render and (not cluster or bool(getattr(args, "render", False)))
     return SessionOptions(rig=args.rig or ("laptop" if args.sim else "wall"), sim=args.sim, motion=args.motion,
-                          hide=tuple(args.hide), seed=args.seed, headless=headless, render=not args.no_render,
+                          hide=tuple(args.hide), seed=args.seed, headless=headless, render=render, cluster=cluster,
                           duration_s=duration, commands=commands, character=args.character, stereo=args.stereo,
                           view=args.view, log_path=args.log, mode=args.mode, data_dir=getattr(args, "data", None),
                           port=args.port, console=not args.json, devices=not args.no_devices)
@@ -109,6 +119,13 @@ def run(args) -> int:
     import logging
 
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
+    if getattr(args, "cluster", False):
+        from vrfighter.runtime.cluster import ClusterUnavailable, require
+        try:
+            require()
+        except ClusterUnavailable as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
     code = _fetch_if_missing(args)
     if code is not None:
         return code
@@ -177,6 +194,9 @@ def format_summary(s: dict) -> str:
         lines.append(f"report: {s['report']} (summary {s['report_summary']})")
     if s.get("report_error"):
         lines.append(f"report failed: {s['report_error']}")
+    if s.get("cluster"):
+        from vrfighter.runtime.app.cluster_link import summary_line
+        lines.append(summary_line(s["cluster"]))
     for e in s.get("errors") or []:
         lines.append(f"note: {e}")
     return "\n".join(lines)
