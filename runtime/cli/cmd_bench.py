@@ -7,7 +7,7 @@ import json
 import sys
 
 SUITES = ("bench_startup", "bench_io", "bench_mirep", "bench_db", "bench_retrieval", "bench_adaptation", "bench_dtrack",
-          "bench_rig", "bench_render", "bench_devices", "bench_runtime")
+          "bench_rig", "bench_render", "bench_devices", "bench_runtime", "bench_cluster")
 """The modules of :mod:`vrfighter.bench`, in the order they run (imported when ``bench`` runs)."""
 
 
