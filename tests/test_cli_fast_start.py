@@ -25,8 +25,9 @@ for argv in [["--help"]] + [[n, "--help"] for n in names] + [[g, a, "--help"] fo
         except SystemExit as exit:
             helped.append((argv, exit.code, len(out.getvalue())))
 ours = sorted(m for m in sys.modules if m.startswith("vrfighter.")
-              and not m.startswith(("vrfighter.runtime.cli", "vrfighter.runtime.render.modes"))
-              and m not in ("vrfighter.runtime", "vrfighter.runtime.render"))
+              and not m.startswith(("vrfighter.runtime.cli", "vrfighter.runtime.render.modes",
+                                    "vrfighter.runtime.cluster.command"))
+              and m not in ("vrfighter.runtime", "vrfighter.runtime.render", "vrfighter.runtime.cluster"))
 print(json.dumps({"names": names, "helped": helped, "heavy": [m for m in HEAVY if m in sys.modules],
                   "ours": ours}))
 """
@@ -50,7 +51,7 @@ def test_help_of_every_subcommand_imports_no_heavy_module():
     assert len(result["helped"]) == 1 + len(result["names"]) + len(GROUP_ACTIONS)
     assert all(code == 0 and size > 0 for _, code, size in result["helped"]), result["helped"]
     assert result["heavy"] == []
-    # nor our library: only the CLI and the presenters' names are loaded
+    # nor our library: only the CLI, the presenters' names and the node's arguments (stdlib only) are loaded
     assert result["ours"] == []
 
 

@@ -61,8 +61,10 @@ def test_rows_round_trip_with_numpy_and_nan(tmp_path):
 
 
 def test_event_names_are_the_issues():
-    assert EVENTS == ("command", "selection", "strike_start", "hit", "miss", "tracking_lost",
-                      "tracking_reacquired", "character")
+    assert EVENTS[:8] == ("command", "selection", "strike_start", "hit", "miss", "tracking_lost",
+                          "tracking_reacquired", "character")
+    # run --cluster (issue 22): the render nodes' membership
+    assert {"node_joined", "node_ready", "node_lost"} <= set(EVENTS)
 
 
 def test_reader_drops_truncated_last_line_and_names_it(tmp_path):
