@@ -39,6 +39,11 @@ Schema (``?`` = optional, with its default)::
     [log]?         directory? "vrfighter-logs", csv? true
     [devices]?     [devices.emitter]? [devices.keypad]? [devices.trigger]?: the tables the
                    hardware drivers read (fields in :data:`DEVICE_FIELDS`), plus enabled? true
+    [cluster]?     CAVE render nodes (:mod:`vrfighter.rig.cluster`): master? "127.0.0.1",
+                   interface?, state_port? 5570, control_port? 5571, barrier? true,
+                   swap_deadline_ms? (half the frame period), node_wait_ms? 50, heartbeat_ms? 100,
+                   lost_after_ms? 400; [cluster.nodes]? node -> [screen names] (default one node
+                   per screen); [cluster.keys]? CURVE key files -> :attr:`Rig.cluster`
 
 Entry points (this module is the public front of rig files): :func:`load_rig` (a path or a
 shipped rig's name), :func:`parse_rig` (text), :func:`rig_from_dict`, :func:`dump_rig` (commented

@@ -121,3 +121,19 @@ def test_swap_log_skew_and_same_frame():
     assert (f10, same10, on_time10, f11, same11, on_time11) == (10, True, True, 11, False, False)
     assert abs(skew10 - 0.0004) < 1e-9
     assert log.latencies_s == [0.0003, 0.0005]
+
+
+def test_a_node_that_joined_after_the_frame_opened_does_not_make_its_swap_on_time():
+    b = SwapBarrier(deadline_s=0.008, lost_after_s=0.4)
+    b.receive(ready("a", 1), 0.0)
+    b.open(2, 0.01)
+    out = b.open(3, 0.02)
+    out += b.receive(ready("a", 3), 0.021)
+    released = [x for x in out if isinstance(x, Swap) and x.frame == 3]
+    assert released and released[0].expected == ("a",)
+    log = SwapLog()
+    log.released(released[0])
+    log.add("a", (3, 3, 1.0))
+    log.add("c", (2, 3, 1.001))                 # c joined late: it showed its own older frame at swap 3
+    [(_, _, same, on_time)] = log.swaps(2)
+    assert not same and not on_time

@@ -1,5 +1,6 @@
-"""``python -m vrfighter.runtime.cluster node ...``: a render node before the CLI registers
-``vrfighter node`` (tests and the bench start node subprocesses this way)."""
+"""``python -m vrfighter.runtime.cluster node ...``: ``vrfighter node`` without the CLI's parser
+(the loopback tests and the bench start node subprocesses this way: a restarted node says hello
+sooner)."""
 
 import argparse
 import sys

@@ -176,7 +176,7 @@ class SwapBarrier:
         p = self.pending
         self.pending = None
         late = tuple(sorted(p.expected - p.ready))
-        out: list = [Swap(p.frame, late, why)]
+        out: list = [Swap(p.frame, late, why, expected=tuple(sorted(p.expected)))]
         self.released += 1
         if late:
             self.released_by_deadline += 1
@@ -201,7 +201,8 @@ class SwapLog:
         self.latencies_s: list[float] = []
 
     def released(self, swap: Swap) -> None:
-        self._on_time[swap.frame] = not swap.late
+        expected = None if swap.expected is None else frozenset(swap.expected)
+        self._on_time[swap.frame] = (not swap.late, expected)
         if len(self._on_time) > self.keep:
             del self._on_time[min(self._on_time)]
 
@@ -217,12 +218,16 @@ class SwapLog:
 
     def swaps(self, nodes: int) -> list[tuple[int, float, bool, bool]]:
         """``(swap frame, skew s, same frame id, on time)`` for every swap ``nodes`` nodes reported;
-        ``same frame id``: all showed the swap's own frame; ``on time``: released with all ready."""
+        ``same frame id``: all showed the swap's own frame; ``on time``: released with all ready
+        (every node that reported it was in the barrier for that frame)."""
         out = []
         for frame in sorted(self._by_swap):
             shown = self._by_swap[frame]
             if len(shown) >= nodes:
                 times = [t for _, t in shown.values()]
                 same = all(f == frame for f, _ in shown.values())
-                out.append((frame, max(times) - min(times), same, self._on_time.get(frame, False)))
+                released_ok, expected = self._on_time.get(frame, (False, None))
+                # a node that joined the barrier after this frame opened was not waited for
+                on_time = released_ok and (expected is None or set(shown) <= expected)
+                out.append((frame, max(times) - min(times), same, on_time))
         return out

@@ -3,8 +3,8 @@
     vrfighter node --rig cave --screen front [--screen left] [--master HOST] [--headless]
                    [--duration S] [--name NAME] [--json]
 
-(until the CLI registers it: ``python -m vrfighter.runtime.cluster node ...``). The node connects
-to the master named by ``--master`` or the rig's ``[cluster] master``, draws its screens from the
+(registered as ``vrfighter node`` by ``runtime/cli/cmd_node.py``; also ``python -m
+vrfighter.runtime.cluster node ...``, which skips the CLI's parser). The node connects to the master named by ``--master`` or the rig's ``[cluster] master``, draws its screens from the
 frame states it receives and swaps when the master releases each frame. Exit 0 at the end of
 ``--duration`` or Ctrl-C; 2 with one ``error:`` line for bad input or missing pyzmq/msgpack.
 """

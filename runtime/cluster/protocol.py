@@ -19,7 +19,7 @@ master's monotonic clock, s), state]``; the swaps on ROUTER -> DEALER, one frame
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from .wire import StateError, unpack_limited
 
@@ -51,6 +51,8 @@ class Swap:
     frame: int
     late: tuple[str, ...] = ()
     why: str = "all"
+    #: the nodes the barrier waited for (master side only, not sent; None: not known)
+    expected: tuple[str, ...] | None = field(default=None, compare=False)
 
 
 def encode_node(msg: NodeMessage) -> bytes:
