@@ -125,3 +125,33 @@ def test_with_the_barrier_off_a_node_shows_each_frame_at_once():
         finally:
             node.close()
     assert res.drawn == 1 and res.shown and res.shown[0][2] - res.started_at < 0.25
+
+
+def test_a_taken_port_is_an_error_and_closing_does_not_hang():
+    from vrfighter.runtime.app.cluster_link import ClusterLink, ClusterLinkError
+    from vrfighter.rig.rigfile import load_rig
+
+    ctx = zmq.Context()
+    holder = ctx.socket(zmq.PUB)
+    holder.linger = 0
+    port = holder.bind_to_random_port("tcp://127.0.0.1")
+    try:
+        rig = dataclasses.replace(load_rig("cave"), cluster=dataclasses.replace(CONFIG, state_port=port))
+        started = time.monotonic()
+        with pytest.raises(ClusterLinkError, match=f"cannot listen on 127.0.0.1 ports {port}/0"):
+            ClusterLink.open(rig, 60.0)
+        assert time.monotonic() - started < 5.0
+    finally:
+        holder.close()
+        ctx.term()
+
+
+def test_the_session_link_takes_half_the_frame_period_unless_the_rig_says():
+    from vrfighter.runtime.app.cluster_link import cluster_config_for
+    from vrfighter.rig.rigfile import load_rig
+
+    rig = load_rig("cave")
+    assert cluster_config_for(rig, 120.0).swap_deadline_s == pytest.approx(1 / 240)
+    given = dataclasses.replace(rig, cluster=dataclasses.replace(rig.cluster, swap_deadline_s=0.006,
+                                                                 swap_deadline_given=True))
+    assert cluster_config_for(given, 120.0).swap_deadline_s == pytest.approx(0.006)

@@ -70,7 +70,7 @@ class ClusterLink:
             master.start()
         except zmq.ZMQError as err:
             master.close()
-            raise ClusterLinkError(f"cluster: cannot bind {cfg.bind_host} ports {cfg.state_port}/{cfg.control_port} "
+            raise ClusterLinkError(f"cluster: cannot listen on {cfg.bind_host} ports {cfg.state_port}/{cfg.control_port} "
                                    f"({err})") from None
         link.master = master
         return link

@@ -82,8 +82,17 @@ class ClusterMaster:
         self._router.rcvhwm = 1000
         self._router.sndhwm = 64
         self._routes: dict[str, bytes] = {}   # node name -> its ROUTER identity (I/O thread only)
-        self.state_endpoint = self._bind(self._pub, cfg.state_port)
-        self.control_endpoint = self._bind(self._router, cfg.control_port)
+        try:
+            self.state_endpoint = self._bind(self._pub, cfg.state_port)
+            self.control_endpoint = self._bind(self._router, cfg.control_port)
+        except zmq.ZMQError:
+            # a port taken: close what is open, or terminating the context would wait for it forever
+            self._pub.close()
+            self._router.close()
+            if self._auth is not None:
+                self._auth.stop()
+                self._auth = None
+            raise
         inproc = f"inproc://vrfighter-master-{id(self)}"
         self._inbox = self.context.socket(zmq.PAIR)
         self._inbox.linger = 0
