@@ -64,6 +64,8 @@ def test_event_names_are_the_issues():
     assert EVENTS[:8] == ("command", "selection", "strike_start", "hit", "miss", "tracking_lost",
                           "tracking_reacquired", "character")
     assert {"tracker_silent", "tracker_back", "tracker_status"} <= set(EVENTS)     # issue 18
+    # run --cluster (issue 22): the render nodes' membership
+    assert {"node_joined", "node_ready", "node_lost"} <= set(EVENTS)
 
 
 def test_reader_drops_truncated_last_line_and_names_it(tmp_path):
