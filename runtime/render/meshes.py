@@ -68,3 +68,90 @@ def bone_segments(parents: np.ndarray) -> np.ndarray:
     parents = np.asarray(parents, dtype=np.int64)
     children = np.flatnonzero(parents >= 0)
     return np.stack([parents[children], children], axis=1)
+
+
+def _quad(rows: list, p0, p1, p2, p3, c0, c1=None, c2=None, c3=None) -> None:
+    """Two triangles ``p0 p1 p2``, ``p0 p2 p3`` with per-corner colours (default all ``c0``)."""
+    c1, c2, c3 = c1 or c0, c2 or c0, c3 or c0
+    for p, c in ((p0, c0), (p1, c1), (p2, c2), (p0, c0), (p2, c2), (p3, c3)):
+        rows.append((*p, *c))
+
+
+def _shade(colour: Sequence[float], factor: float) -> tuple[float, float, float]:
+    return tuple(float(c) * factor for c in colour)
+
+
+#: The training hall's colours (linear RGB): a wooden floor, a deep red mat with a pale border,
+#: plaster walls with a dark wooden wainscot and pilasters.
+HALL_FLOOR = (0.30, 0.22, 0.15)
+HALL_MAT = (0.45, 0.10, 0.09)
+HALL_MAT_BORDER = (0.78, 0.70, 0.52)
+HALL_WALL = (0.50, 0.46, 0.40)
+HALL_WAINSCOT = (0.24, 0.16, 0.10)
+HALL_PILLAR = (0.33, 0.23, 0.15)
+
+
+def hall_triangles(back_z: float = -4.0, half_width: float = 6.0, front_z: float = 5.0,
+                   height: float = 3.4, mat: tuple[float, float, float, float] = (-2.0, 2.0, -3.0, 0.6)
+                   ) -> np.ndarray:
+    """The training hall behind the wall, as ``TRIANGLES`` vertices (position, colour) float32:
+    floor (just below ``y = 0``, so the grid and the shadows draw over it), a mat ``(x0, x1, z0,
+    z1)`` with a border, a back wall at ``z = back_z`` and side walls at ``x = +-half_width``, each
+    with a wainscot and pilasters. Colours darken with distance and towards the floor's far end
+    and the walls' tops (a cheap light falloff that reads as depth on the wall)."""
+    rows: list = []
+    x0, x1, z0, z1 = mat
+    w, b, f, h = half_width, back_z, front_z, height
+    far, near = 0.55, 1.0  # brightness at the back wall, at the front
+    def depth(z):
+        return far + (near - far) * (z - b) / (f - b)
+    # floor (y = -0.004), darker at the back
+    fb, ff = _shade(HALL_FLOOR, depth(b)), _shade(HALL_FLOOR, depth(f))
+    _quad(rows, (-w, -0.004, b), (-w, -0.004, f), (w, -0.004, f), (w, -0.004, b), fb, ff, ff, fb)
+    # floor boards: slightly lighter strips every 0.6 m along z
+    for i, x in enumerate(np.arange(-w, w, 0.3)):
+        if i % 2:
+            lb, lf = _shade(HALL_FLOOR, 1.12 * depth(b)), _shade(HALL_FLOOR, 1.12 * depth(f))
+            _quad(rows, (x, -0.0035, b), (x, -0.0035, f), (x + 0.3, -0.0035, f), (x + 0.3, -0.0035, b),
+                  lb, lf, lf, lb)
+    # mat border and mat (y = -0.002, -0.0015)
+    e = 0.12
+    bb, bf = _shade(HALL_MAT_BORDER, depth(z0)), _shade(HALL_MAT_BORDER, depth(z1))
+    _quad(rows, (x0 - e, -0.002, z0 - e), (x0 - e, -0.002, z1 + e), (x1 + e, -0.002, z1 + e),
+          (x1 + e, -0.002, z0 - e), bb, bf, bf, bb)
+    mb, mf = _shade(HALL_MAT, depth(z0)), _shade(HALL_MAT, depth(z1))
+    _quad(rows, (x0, -0.0015, z0), (x0, -0.0015, z1), (x1, -0.0015, z1), (x1, -0.0015, z0), mb, mf, mf, mb)
+    # back wall: wainscot to 1 m, plaster above, darker towards the top
+    wl, wt = _shade(HALL_WALL, far), _shade(HALL_WALL, 0.75 * far)
+    _quad(rows, (-w, 1.0, b), (w, 1.0, b), (w, h, b), (-w, h, b), wl, wl, wt, wt)
+    ws = _shade(HALL_WAINSCOT, far)
+    _quad(rows, (-w, 0.0, b), (w, 0.0, b), (w, 1.0, b), (-w, 1.0, b), ws, ws, ws, ws)
+    # side walls (x = -w facing +x, x = +w facing -x), brighter towards the front
+    for sx in (-1.0, 1.0):
+        x = sx * w
+        pb, pf = _shade(HALL_WALL, 0.9 * far), _shade(HALL_WALL, 0.9 * depth(f))
+        pt_b, pt_f = _shade(HALL_WALL, 0.7 * far), _shade(HALL_WALL, 0.7 * depth(f))
+        _quad(rows, (x, 1.0, b), (x, 1.0, f), (x, h, f), (x, h, b), pb, pf, pt_f, pt_b)
+        sb, sf = _shade(HALL_WAINSCOT, 0.9 * far), _shade(HALL_WAINSCOT, 0.9 * depth(f))
+        _quad(rows, (x, 0.0, b), (x, 0.0, f), (x, 1.0, f), (x, 1.0, b), sb, sf, sf, sb)
+    # pilasters on the back wall every 1.5 m, and along the side walls every 1.5 m
+    for x in np.arange(-w + 0.75, w, 1.5):
+        c, ct = _shade(HALL_PILLAR, far), _shade(HALL_PILLAR, 0.8 * far)
+        _quad(rows, (x - 0.12, 0.0, b + 0.01), (x + 0.12, 0.0, b + 0.01), (x + 0.12, h, b + 0.01),
+              (x - 0.12, h, b + 0.01), c, c, ct, ct)
+    for sx in (-1.0, 1.0):
+        for z in np.arange(b + 1.5, f, 1.5):
+            c = _shade(HALL_PILLAR, depth(z))
+            ct = _shade(HALL_PILLAR, 0.8 * depth(z))
+            x = sx * (w - 0.01)
+            _quad(rows, (x, 0.0, z - 0.12), (x, 0.0, z + 0.12), (x, h, z + 0.12), (x, h, z - 0.12),
+                  c, c, ct, ct)
+    # a ceiling beam along the top of the back wall
+    c = _shade(HALL_PILLAR, 0.7 * far)
+    _quad(rows, (-w, h - 0.25, b + 0.02), (w, h - 0.25, b + 0.02), (w, h, b + 0.02), (-w, h, b + 0.02), c)
+    return np.asarray(rows, dtype=np.float32)
+
+
+def quad_corners() -> np.ndarray:
+    """A unit quad ``(-1..1)^2`` as a 4-vertex ``TRIANGLE_STRIP`` ``(4, 2)`` float32."""
+    return np.array([(-1, -1), (1, -1), (-1, 1), (1, 1)], dtype=np.float32)

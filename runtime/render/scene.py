@@ -1,7 +1,8 @@
-"""The scene: floor grid, the fighter as shaded capsules and joint spheres, the rig's screens,
-and (operator views only) the user's head, the strike target and the HUD.
+"""The scene: a training hall (wooden floor, a mat, walls; the floor grid over it), the fighter as
+a shaded jointed mannequin (:mod:`.body`) with a soft floor shadow, the rig's screens, and
+(operator views only) the user's head, the strike target and the HUD.
 
-GPU resources (programs, the capsule mesh, instance buffers, the grid) are made once in
+GPU resources (programs, the round-cone box mesh, instance buffers, the hall, the grid) are made once in
 :class:`Scene`; a frame calls :meth:`Scene.update` once (instance data for this frame's poses) and
 :meth:`Scene.draw` once per eye (uniforms, then draw calls into the bound framebuffer/viewport).
 Clearing and framebuffer choice belong to the presenter.
@@ -17,7 +18,7 @@ from typing import Sequence
 import moderngl
 import numpy as np
 
-from . import meshes, shaders
+from . import body, meshes, shaders
 from .hud import Hud, HudState
 from .views import View
 
@@ -30,8 +31,12 @@ HEAD_COLOUR = (0.15, 0.35, 0.95)
 TARGET_COLOUR = (0.95, 0.95, 0.95)
 HEAD_RADIUS_M = 0.085
 TARGET_RADIUS_M = 0.035
-#: Key light direction (towards the light), room frame.
+#: Key light direction (towards the light), room frame: above, front left of the fighter.
 LIGHT_DIRECTION = (0.35, 0.85, 0.40)
+#: Fill light (towards the light): lower, from the other side, weaker (in the shader).
+FILL_DIRECTION = (-0.70, 0.25, 0.55)
+#: The floor shadows' light (towards the light): a high, nearly vertical hall light.
+SHADOW_DIRECTION = (0.12, 1.0, 0.10)
 
 #: Fighter colours for ``--character`` names outside the character library (which gives its
 #: own colours). Saturated, far from the background, the grey grid and the cyan outlines.
@@ -45,8 +50,10 @@ CHARACTER_COLOURS: dict[str, tuple[float, float, float]] = {
 }
 _PALETTE = tuple(CHARACTER_COLOURS.values())
 
-_INSTANCE_FORMAT = "3f 3f 1f 3f/i"
-_INSTANCE_FLOATS = 10
+_INSTANCE_FORMAT = "3f 3f 2f 3f/i"
+_INSTANCE_FLOATS = 11
+_SHADOW_FORMAT = "4f 3f/i"
+_SHADOW_FLOATS = 7
 _INSTANCE_ATTRIBUTES = ("in_a", "in_b", "in_radius", "in_colour")
 
 
@@ -64,13 +71,16 @@ def character_colour(name: str | None) -> tuple[float, float, float]:
 @dataclass
 class FighterPose:
     """One character's pose this frame: joint positions ``(J, 3)`` in the room frame (metres),
-    the skeleton's ``parents`` ``(J,)`` (-1 for the root), a colour and the drawing radii."""
+    the skeleton's ``parents`` ``(J,)`` (-1 for the root), a colour, and the radii of the
+    stick figure drawn for a skeleton whose body plan :mod:`.body` cannot read. ``head_forward``:
+    the direction the face looks (room frame; default: the body's facing)."""
 
     positions: np.ndarray
     parents: np.ndarray
     colour: tuple[float, float, float] = CHARACTER_COLOURS["default"]
     bone_radius: float = 0.035
     joint_radius: float = 0.045
+    head_forward: np.ndarray | None = None
 
 
 @dataclass
@@ -84,25 +94,60 @@ class SceneState:
     hud: HudState | None = None
 
 
-def fighter_instances(fighter: FighterPose) -> tuple[np.ndarray, np.ndarray]:
-    """Instance rows ``(a, b, radius, colour)`` float32 for the bones ``(B, 10)`` and the joints
-    ``(J', 10)`` of one fighter. Zero-length bones (End Sites on their joint, CMU's zero offsets)
-    are dropped, and so are the spheres of joints sitting on their parent (the parent's covers
-    them): fewer instances, less overdraw."""
+def stick_instances(fighter: FighterPose) -> tuple[np.ndarray, np.ndarray]:
+    """Instance rows ``(a, b, ra, rb, colour)`` float32 of the stick figure: the bones ``(B, 11)``
+    and the joints ``(J', 11)``. Zero-length bones (End Sites on their joint, CMU's zero offsets)
+    are dropped, and so are the spheres of joints sitting on their parent."""
     p = np.asarray(fighter.positions, dtype=np.float32).reshape(-1, 3)
     pairs = meshes.bone_segments(fighter.parents)
     a, b = p[pairs[:, 0]], p[pairs[:, 1]]
     keep = np.linalg.norm(b - a, axis=1) > 1e-4
     colour = np.asarray(fighter.colour, dtype=np.float32)
     bones = np.empty((int(keep.sum()), _INSTANCE_FLOATS), dtype=np.float32)
-    bones[:, 0:3], bones[:, 3:6], bones[:, 6] = a[keep], b[keep], fighter.bone_radius
-    bones[:, 7:10] = colour
+    bones[:, 0:3], bones[:, 3:6], bones[:, 6:8] = a[keep], b[keep], fighter.bone_radius
+    bones[:, 8:11] = colour
     own = np.ones(len(p), dtype=bool)
     own[pairs[~keep, 1]] = False
     joints = np.empty((int(own.sum()), _INSTANCE_FLOATS), dtype=np.float32)
     joints[:, 0:3] = joints[:, 3:6] = p[own]
-    joints[:, 6], joints[:, 7:10] = fighter.joint_radius, colour
+    joints[:, 6:8], joints[:, 8:11] = fighter.joint_radius, colour
     return bones, joints
+
+
+def fighter_instances(fighter: FighterPose, layout: body.BodyLayout | None = None) -> np.ndarray:
+    """Instance rows ``(a, b, ra, rb, colour)`` float32 ``(N, 11)`` of one fighter: the
+    mannequin of :mod:`.body` when ``layout`` (the skeleton's body plan) is given, else the stick
+    figure."""
+    if layout is None:
+        return np.concatenate(stick_instances(fighter))
+    a, b, ra, rb, kind = body.body_primitives(layout, fighter.positions, fighter.head_forward)
+    rows = np.empty((len(a), _INSTANCE_FLOATS), dtype=np.float32)
+    rows[:, 0:3], rows[:, 3:6] = a, b
+    # a round cone needs |ra - rb| < |b - a|; else it is drawn as the larger sphere
+    length = np.linalg.norm(b - a, axis=1)
+    bad = np.abs(ra - rb) >= 0.98 * length
+    rows[bad, 0:3] = np.where((ra >= rb)[bad, None], a[bad], b[bad])
+    rows[bad, 3:6] = rows[bad, 0:3]
+    rows[:, 6], rows[:, 7] = np.where(bad, np.maximum(ra, rb), ra), np.where(bad, np.maximum(ra, rb), rb)
+    rows[:, 8:11] = body.kind_colours(fighter.colour)[kind]
+    return rows
+
+
+def shadow_instances(rows: np.ndarray, faces: np.ndarray | None = None) -> np.ndarray:
+    """Floor shadow quads ``(N, 7)`` float32 of body instance rows: each part's ends projected
+    along :data:`SHADOW_DIRECTION` onto the floor (x, z), an outer radius growing with the
+    height (a higher part casts a wider, softer shadow) and a strength fading with it."""
+    s = np.asarray(SHADOW_DIRECTION, dtype=np.float32)
+    s = s / s[1]
+    a, b = rows[:, 0:3], rows[:, 3:6]
+    ha, hb = np.maximum(a[:, 1], 0.0), np.maximum(b[:, 1], 0.0)
+    out = np.empty((len(rows), _SHADOW_FLOATS), dtype=np.float32)
+    out[:, 0], out[:, 1] = a[:, 0] - s[0] * ha, a[:, 2] - s[2] * ha
+    out[:, 2], out[:, 3] = b[:, 0] - s[0] * hb, b[:, 2] - s[2] * hb
+    out[:, 4] = 1.4 * rows[:, 6] + 0.04 + 0.25 * ha
+    out[:, 5] = 1.4 * rows[:, 7] + 0.04 + 0.25 * hb
+    out[:, 6] = 0.17 * np.exp(-0.5 * (ha + hb) / 0.8)
+    return out
 
 
 def _matrix_bytes(m: np.ndarray) -> bytes:
@@ -114,28 +159,31 @@ _IDENTITY3 = _matrix_bytes(np.eye(3))
 
 
 class _Instances:
-    """An instance buffer and its VAO over the capsule mesh, grown (orphaned) only when full."""
+    """An instance buffer and its VAO over a mesh, grown (orphaned) only when full."""
 
-    def __init__(self, ctx, program, mesh_vbo, mesh_ibo, capacity: int):
+    def __init__(self, ctx, program, mesh_vbo, mesh_ibo, capacity: int, *,
+                 mesh=(meshes.BOX_VERTEX_FORMAT, "in_corner"),
+                 layout=(_INSTANCE_FORMAT, *_INSTANCE_ATTRIBUTES), floats: int = _INSTANCE_FLOATS,
+                 mode=moderngl.TRIANGLES):
         self.capacity = capacity
-        self.buffer = ctx.buffer(reserve=capacity * _INSTANCE_FLOATS * 4, dynamic=True)
-        self.vao = ctx.vertex_array(program, [
-            (mesh_vbo, meshes.BOX_VERTEX_FORMAT, "in_corner"),
-            (self.buffer, _INSTANCE_FORMAT, *_INSTANCE_ATTRIBUTES),
-        ], index_buffer=mesh_ibo, index_element_size=4)
+        self.floats = floats
+        self.mode = mode
+        self.buffer = ctx.buffer(reserve=capacity * floats * 4, dynamic=True)
+        self.vao = ctx.vertex_array(program, [(mesh_vbo, *mesh), (self.buffer, *layout)],
+                                    index_buffer=mesh_ibo, index_element_size=4)
         self.count = 0
 
     def write(self, rows: np.ndarray) -> None:
         if len(rows) > self.capacity:
             self.capacity = max(len(rows), 2 * self.capacity)
-            self.buffer.orphan(self.capacity * _INSTANCE_FLOATS * 4)
+            self.buffer.orphan(self.capacity * self.floats * 4)
         if len(rows):
             self.buffer.write(np.ascontiguousarray(rows, dtype=np.float32).tobytes())
         self.count = len(rows)
 
     def draw(self) -> None:
         if self.count:
-            self.vao.render(moderngl.TRIANGLES, instances=self.count)
+            self.vao.render(self.mode, instances=self.count)
 
     def release(self) -> None:
         self.vao.release()
@@ -146,8 +194,10 @@ class Scene:
     """The rig's virtual room on one GL context.
 
     ``screens``: the rig's screens (``lower_left``/``lower_right``/``upper_left``), outlined in
-    operator views. ``grid``: draw the floor grid. ``hud``: make the HUD (needs Pillow), its
-    text ``hud_scale`` times the normal size (for supersampled stills).
+    operator views. ``grid``: draw the room (the training hall, the floor grid and the fighters'
+    floor shadows); without it the fighters float on the background colour (pixel tests).
+    ``hud``: make the HUD (needs Pillow), its text ``hud_scale`` times the normal size (for
+    supersampled stills).
     """
 
     def __init__(self, ctx: moderngl.Context, screens: Sequence = (), *,
@@ -160,17 +210,28 @@ class Scene:
                                         fragment_shader=shaders.MESH_FRAGMENT)
         self.line_program = ctx.program(vertex_shader=shaders.LINES_VERTEX,
                                         fragment_shader=shaders.LINES_FRAGMENT)
+        self.shadow_program = ctx.program(vertex_shader=shaders.SHADOW_VERTEX,
+                                          fragment_shader=shaders.SHADOW_FRAGMENT)
         corners, indices = meshes.box_mesh()
         self._mesh_vbo = ctx.buffer(corners.tobytes())
         self._mesh_ibo = ctx.buffer(indices.tobytes())
-        self.bones = _Instances(ctx, self.mesh_program, self._mesh_vbo, self._mesh_ibo, capacity)
-        self.joints = _Instances(ctx, self.mesh_program, self._mesh_vbo, self._mesh_ibo, capacity)
+        self.body = _Instances(ctx, self.mesh_program, self._mesh_vbo, self._mesh_ibo, capacity)
         self.markers = _Instances(ctx, self.mesh_program, self._mesh_vbo, self._mesh_ibo, 4)
+        self._quad_vbo = ctx.buffer(meshes.quad_corners().tobytes())
+        self.shadows = _Instances(ctx, self.shadow_program, self._quad_vbo, None, capacity,
+                                  mesh=("2f", "in_corner"), layout=(_SHADOW_FORMAT + "", "in_ends", "in_shape"),
+                                  floats=_SHADOW_FLOATS, mode=moderngl.TRIANGLE_STRIP)
+        self._layouts: dict[bytes, body.BodyLayout | None] = {}
         grid_vertices = meshes.grid_lines()
         self._grid_vbo = ctx.buffer(grid_vertices.tobytes())
         self._grid_vao = ctx.vertex_array(self.line_program, [
             (self._grid_vbo, meshes.LINE_VERTEX_FORMAT, "in_position", "in_colour")])
         self._grid_count = len(grid_vertices)
+        hall = meshes.hall_triangles()
+        self._hall_vbo = ctx.buffer(hall.tobytes())
+        self._hall_vao = ctx.vertex_array(self.line_program, [
+            (self._hall_vbo, meshes.LINE_VERTEX_FORMAT, "in_position", "in_colour")])
+        self._hall_count = len(hall)
         self._outline_vbo = None
         self._outline_vao = None
         self._outline_count = 0
@@ -191,9 +252,22 @@ class Scene:
             "mesh_colours": self.mesh_program["u_colour_matrix"],
             "line_colours": self.line_program["u_colour_matrix"],
             "line_view_projection": self.line_program["u_view_projection"],
+            "shadow_view_projection": self.shadow_program["u_view_projection"],
         }
         self.mesh_program["u_light"].value = tuple(
             np.asarray(LIGHT_DIRECTION) / np.linalg.norm(LIGHT_DIRECTION))
+        self.mesh_program["u_fill"].value = tuple(
+            np.asarray(FILL_DIRECTION) / np.linalg.norm(FILL_DIRECTION))
+
+    def layout(self, fighter: FighterPose) -> body.BodyLayout | None:
+        """The body plan of a fighter's skeleton, read once per skeleton (by its parents)."""
+        parents = np.asarray(fighter.parents, dtype=np.int64)
+        key = parents.tobytes()
+        if key not in self._layouts:
+            self._layouts[key] = body.body_layout(parents, fighter.positions)
+            if self._layouts[key] is None:
+                log.info("render: no body plan for a %d-joint skeleton; drawing sticks", len(parents))
+        return self._layouts[key]
 
     def set_screens(self, screens: Sequence) -> None:
         """Outline these screens in operator views (once per rig, not per frame)."""
@@ -209,21 +283,17 @@ class Scene:
                 (self._outline_vbo, meshes.LINE_VERTEX_FORMAT, "in_position", "in_colour")])
 
     def update(self, state: SceneState) -> None:
-        """Write this frame's instance data (all fighters, head and target) and HUD text."""
-        bones, joints = [], []
-        for fighter in state.fighters:
-            b, j = fighter_instances(fighter)
-            bones.append(b)
-            joints.append(j)
-        empty = np.zeros((0, _INSTANCE_FLOATS), dtype=np.float32)
-        self.bones.write(np.concatenate(bones) if bones else empty)
-        self.joints.write(np.concatenate(joints) if joints else empty)
+        """Write this frame's instance data (all fighters, their shadows, head and target) and HUD text."""
+        rows = [fighter_instances(f, self.layout(f)) for f in state.fighters]
+        rows = np.concatenate(rows) if rows else np.zeros((0, _INSTANCE_FLOATS), dtype=np.float32)
+        self.body.write(rows)
+        self.shadows.write(shadow_instances(rows) if self.show_grid else rows[:0, :_SHADOW_FLOATS])
         markers = []
         for centre, radius, colour in ((state.head, HEAD_RADIUS_M, HEAD_COLOUR),
                                        (state.target, TARGET_RADIUS_M, TARGET_COLOUR)):
             if centre is not None:
                 c = np.asarray(centre, dtype=np.float32).reshape(3)
-                markers.append((*c, *c, radius, *colour))
+                markers.append((*c, *c, radius, radius, *colour))
         self.markers.write(np.asarray(markers, dtype=np.float32).reshape(-1, _INSTANCE_FLOATS))
         self._show_hud = self.hud is not None and state.hud is not None
         if self._show_hud:
@@ -242,7 +312,17 @@ class Scene:
         self._u["mesh_colours"].write(colours)
         self._u["line_view_projection"].write(vp)
         if self.show_grid:
+            self._hall_vao.render(moderngl.TRIANGLES, vertices=self._hall_count)
             self._grid_vao.render(moderngl.LINES, vertices=self._grid_count)
+            # soft shadows over the floor, under everything else (no depth test: nothing drawn
+            # so far is above the floor where they lie, and they write no depth)
+            self._u["shadow_view_projection"].write(vp)
+            ctx.disable(moderngl.DEPTH_TEST)
+            ctx.enable(moderngl.BLEND)
+            ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+            self.shadows.draw()
+            ctx.disable(moderngl.BLEND)
+            ctx.enable(moderngl.DEPTH_TEST)
         if operator and self._outline_vao is not None:
             self._outline_vao.render(moderngl.LINES, vertices=self._outline_count)
         self._u["mesh_view_projection"].write(vp)
@@ -255,8 +335,7 @@ class Scene:
         # inside the box, and each pixel runs the intersection once per box
         ctx.enable(moderngl.CULL_FACE)
         ctx.cull_face = "front"
-        self.bones.draw()
-        self.joints.draw()
+        self.body.draw()
         if operator:
             self.markers.draw()
         ctx.cull_face = "back"
@@ -267,13 +346,14 @@ class Scene:
 
     def release(self) -> None:
         """Free every GPU resource of the scene."""
-        for inst in (self.bones, self.joints, self.markers):
+        for inst in (self.body, self.shadows, self.markers):
             inst.release()
         if self._outline_vao is not None:
             self._outline_vao.release()
             self._outline_vbo.release()
         if self.hud is not None:
             self.hud.release()
-        for r in (self._grid_vao, self._grid_vbo, self._mesh_vbo, self._mesh_ibo,
-                  self.mesh_program, self.line_program):
+        for r in (self._grid_vao, self._grid_vbo, self._hall_vao, self._hall_vbo, self._quad_vbo,
+                  self._mesh_vbo, self._mesh_ibo, self.mesh_program, self.line_program,
+                  self.shadow_program):
             r.release()
