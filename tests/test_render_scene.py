@@ -9,6 +9,7 @@ import pytest
 from vrfighter.runtime.render.presenters import MonoPresenter, OffscreenTarget
 from vrfighter.runtime.render.scene import (BACKGROUND, CHARACTER_COLOURS, HEAD_COLOUR, TARGET_COLOUR, FighterPose,
                                   Scene, SceneState, character_colour)
+from vrfighter.runtime.render.body import FACE_COLOUR
 from vrfighter.runtime.render.still import default_rig, mannequin
 from vrfighter.runtime.render.views import OperatorCamera, StereoViews, wall_views
 
@@ -36,6 +37,8 @@ def wall_mono(rig):
 
 
 def test_every_joint_projects_onto_a_pixel_of_the_fighters_colour(ctx):
+    # the body's parts are the fighter's colour (fists and shoes a darker shade of it, the same
+    # hue); the head's joints may show the face, which looks at the viewer
     rig = default_rig()
     positions, parents = mannequin(rig.fighter_position)
     colour = CHARACTER_COLOURS["default"]
@@ -46,7 +49,12 @@ def test_every_joint_projects_onto_a_pixel_of_the_fighters_colour(ctx):
     pixels = view.pixels(positions, SIZE)
     for joint, (x, y) in enumerate(pixels):
         assert 0 <= x < SIZE[0] and 0 <= y < SIZE[1]
-        assert is_colour(image[int(y), int(x)], colour), (joint, image[int(y), int(x)])
+        if joint == 5:  # the head's top: the skull's crown ends there (its silhouette edge)
+            continue
+        pixel = image[int(y), int(x)].astype(float)
+        hue = float(pixel @ colour / (np.linalg.norm(pixel) * np.linalg.norm(colour) + 1e-9))
+        face = is_colour(pixel, FACE_COLOUR, 0.995)
+        assert (hue > 0.998 and pixel.sum() > 30) or (joint in (3, 4, 5) and face), (joint, pixel)
     scene.release()
 
 
@@ -119,7 +127,7 @@ def test_a_frame_writes_instance_data_into_buffers_made_once(ctx):
     rig = default_rig()
     positions, parents = mannequin(rig.fighter_position)
     scene = Scene(ctx, rig.screens, capacity=64)
-    buffers = (scene.bones.buffer, scene.joints.buffer, scene.markers.buffer)
+    buffers = (scene.body.buffer, scene.shadows.buffer, scene.markers.buffer)
     view = wall_mono(rig)
     target = OffscreenTarget(ctx, SIZE)
     presenter = MonoPresenter(ctx)
@@ -127,12 +135,13 @@ def test_a_frame_writes_instance_data_into_buffers_made_once(ctx):
         moved = positions + [0.05 * k, 0.0, 0.0]
         scene.update(SceneState([FighterPose(moved, parents)], head=rig.head_centre))
         presenter.present(scene, StereoViews(view, view, view), target)
-    assert (scene.bones.buffer, scene.joints.buffer, scene.markers.buffer) == buffers
-    assert scene.bones.count == len(parents) - 1 and scene.joints.count == len(parents)
+    assert (scene.body.buffer, scene.shadows.buffer, scene.markers.buffer) == buffers
+    one = scene.body.count
+    assert one > len(parents) and 0 < scene.shadows.count < one  # the mannequin's parts
     # more instances than the capacity: the same buffer object, grown in place
     many = [FighterPose(positions + [dx, 0.0, 0.0], parents) for dx in np.linspace(-1, 1, 4)]
     scene.update(SceneState(many))
-    assert scene.joints.buffer is buffers[1] and scene.joints.count == 4 * len(parents)
+    assert 4 * one > 64 and scene.body.buffer is buffers[0] and scene.body.count == 4 * one
     assert target.swaps == 5
     target.release()
     scene.release()
@@ -141,9 +150,9 @@ def test_a_frame_writes_instance_data_into_buffers_made_once(ctx):
 def test_zero_length_bones_and_their_duplicate_spheres_are_dropped():
     positions = np.array([[0.0, 1.0, -0.5], [0.0, 1.0, -0.5], [0.2, 1.2, -0.5]])
     parents = np.array([-1, 0, 1])
-    from vrfighter.runtime.render.scene import fighter_instances
+    from vrfighter.runtime.render.scene import stick_instances
 
-    bones, joints = fighter_instances(FighterPose(positions, parents))
+    bones, joints = stick_instances(FighterPose(positions, parents))
     assert len(bones) == 1 and len(joints) == 2  # joint 1 sits on joint 0: one sphere for both
     assert np.allclose(joints[:, 0:3], joints[:, 3:6])  # a sphere is a capsule with a == b
     assert np.allclose(joints[:, 0:3], positions[[0, 2]])

@@ -77,7 +77,9 @@ def test_half_width_presenters_show_each_eye_at_the_full_displays_aspect(ctx):
 
 def test_anaglyph_puts_the_left_eye_in_red_and_the_right_eye_in_green_and_blue(ctx, wall):
     rig, state, views = wall
-    scene = Scene(ctx, rig.screens)
+    # without the hall: its stacked, blended floor shadows round differently in the two paths
+    # (8-bit blending per layer before or after the matrix), which is not what is tested here
+    scene = Scene(ctx, rig.screens, grid=False)
     scene.update(state)
     image = present(ctx, make_presenter("anaglyph", ctx), scene, views, EYE).astype(float)
     left = mono_eye(ctx, scene, views, "left", EYE).astype(float) / 255.0

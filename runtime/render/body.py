@@ -47,6 +47,8 @@ SHOE_SHADE = 0.42
 
 # colour kinds of a primitive
 _BODY, _GLOVE, _SHOE, _FACE = 0, 1, 2, 3
+#: Kinds that cast a floor shadow (the face does not: it is inside the head's).
+SHADOW_KINDS = (_BODY, _GLOVE, _SHOE)
 
 
 @dataclass(frozen=True)
@@ -193,23 +195,30 @@ def facing(layout: BodyLayout, p: np.ndarray) -> np.ndarray:
 
 def body_primitives(layout: BodyLayout, positions: np.ndarray, head_forward=None
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Round cones of the body this frame: ``(a (N, 3), b (N, 3), ra (N,), rb (N,), kind (N,))``
-    with ``kind`` one of body, glove, shoe, face."""
+    """Round cones of the body this frame: ``(a (N, 3), b (N, 3), ra (N,), rb (N,), kind (N,),
+    casts (N,))`` with ``kind`` one of body, glove, shoe, face and ``casts`` whether the part
+    casts a floor shadow (the face, the neck and one of the trunk's halves do not)."""
     p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     H = stature(layout, p)
     g = {k: (np.asarray(v) * H) for k, v in GIRTHS.items()}
     fwd = facing(layout, p)
-    a_list, b_list, ra_list, rb_list, kinds = [], [], [], [], []
+    a_list, b_list, ra_list, rb_list, kinds, casts = [], [], [], [], [], []
 
-    def add(a, b, ra, rb, kind=_BODY):
+    def add(a, b, ra, rb, kind=_BODY, cast=True):
         a_list.append(a)
         b_list.append(b)
         ra_list.append(ra)
         rb_list.append(rb)
         kinds.append(kind)
+        casts.append(cast and kind != _FACE)
 
     # torso: along the spine, two round cones side by side (a flattened trunk), waist to chest
-    spine = p[list(layout.spine)]
+    # two segments per half (root, the spine's middle joint, the chest): the trunk bends with the
+    # spine, and fewer, tighter boxes means less ray-casting overdraw
+    spine_joints = list(layout.spine)
+    if len(spine_joints) > 3:
+        spine_joints = [spine_joints[0], spine_joints[len(spine_joints) // 2], spine_joints[-1]]
+    spine = p[spine_joints]
     hip_l, hip_r = p[layout.legs[0][0]], p[layout.legs[1][0]]
     sh_l, sh_r = p[layout.arms[0][-4]], p[layout.arms[1][-4]]
     lat_low = _unit(hip_l - hip_r, (1.0, 0.0, 0.0))
@@ -225,18 +234,18 @@ def body_primitives(layout: BodyLayout, positions: np.ndarray, head_forward=None
     spine[-1] = top - axis * (g["chest_half"] * 0.9)
     for side in (1.0, -1.0):   # left and right halves: a flattened trunk, a sternum line between
         centres = spine + side * offset[:, None] * lat
-        for i in range(len(spine) - 1):
-            add(centres[i], centres[i + 1], half[i], half[i + 1])
+        for i in range(len(spine) - 1):  # one half casts the trunk's shadow (fewer quads)
+            add(centres[i], centres[i + 1], half[i], half[i + 1], cast=side > 0)
     # pelvis: across the hips, a little above the joints
     lift = 0.35 * (p[layout.root] - 0.5 * (hip_l + hip_r))
     add(hip_l + lift, hip_r + lift, g["pelvis"], g["pelvis"])
     # shoulders: a yoke over the clavicles
-    add(sh_l - axis * 0.01 * H, sh_r - axis * 0.01 * H, g["deltoid"], g["deltoid"])
+    add(sh_l - axis * 0.01 * H, sh_r - axis * 0.01 * H, g["deltoid"], g["deltoid"], cast=False)
     # neck: chest to the head's base (the first bone stops at the trunk's top)
     neck = [top] + [p[j] for j in layout.neck[1:]] + [p[layout.head[0]]]
     for q0, q1 in zip(neck[:-1], neck[1:]):
         if np.linalg.norm(q1 - q0) > 1e-4:
-            add(q0, q1, g["neck"], g["neck"])
+            add(q0, q1, g["neck"], g["neck"], cast=False)
     # head: jaw and skull spheres hung from the head's top, the face on the forward side
     head_top = p[layout.head[1]]
     u = _unit(head_top - p[layout.head[0]], (0.0, 1.0, 0.0))
@@ -268,7 +277,7 @@ def body_primitives(layout: BodyLayout, positions: np.ndarray, head_forward=None
         heel = ankle - down * 0.012 * H - _unit(foot) * 0.01 * H
         add(heel, toe + down * 0.6 * shoe[1] - _unit(foot) * shoe[1] * 0.5, shoe[0], shoe[1], _SHOE)
     return (np.asarray(a_list), np.asarray(b_list), np.asarray(ra_list), np.asarray(rb_list),
-            np.asarray(kinds))
+            np.asarray(kinds), np.asarray(casts))
 
 
 def kind_colours(colour) -> np.ndarray:

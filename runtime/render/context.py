@@ -53,6 +53,21 @@ def create_headless_context(require: int = 330) -> moderngl.Context:
                              "apt-get install libegl1 libgl1")
 
 
+#: Multisampling asked of windows and offscreen targets (fewer when the context offers fewer).
+DEFAULT_SAMPLES = 4
+
+
+def msaa_samples(ctx: moderngl.Context, wanted: int = DEFAULT_SAMPLES) -> int:
+    """Samples per pixel to ask for: ``wanted`` if the context offers it, else the most it
+    offers, 0 (no multisampling) when that is fewer than 2 or the query fails."""
+    try:
+        offered = int(ctx.max_samples)
+    except Exception:  # a context without the query: no multisampling, silently
+        return 0
+    samples = min(int(wanted), offered)
+    return samples if samples >= 2 else 0
+
+
 def describe_context(ctx: moderngl.Context) -> str:
     """``renderer, GL version`` of a context, for logs and benchmark notes."""
     info = ctx.info
@@ -109,18 +124,18 @@ def open_display(mode: str, size: tuple[int, int] = (1280, 720), *, title: str =
     if mode == "quad":
         try:
             window = Window.open(size, title, stereo=True, fullscreen=fullscreen, monitor=monitor,
-                                 vsync=vsync, visible=visible)
+                                 vsync=vsync, visible=visible, samples=DEFAULT_SAMPLES)
         except StereoUnavailable as err:
             chosen, line = fallback_mode(mode, err.reason, emitter=emitter, chain=fallback)
             logger.warning(line)
             window = Window.open(size, title, stereo=False, fullscreen=fullscreen, monitor=monitor,
-                                 vsync=vsync, visible=visible)
+                                 vsync=vsync, visible=visible, samples=DEFAULT_SAMPLES)
             return Display(window, chosen, mode, line)
         line = f"render: stereo mode 'quad' (quad-buffer window: {describe_context(window.ctx)})"
         logger.info(line)
         return Display(window, mode, mode, line)
     window = Window.open(size, title, stereo=False, fullscreen=fullscreen, monitor=monitor,
-                         vsync=vsync, visible=visible)
+                         vsync=vsync, visible=visible, samples=DEFAULT_SAMPLES)
     line = f"render: stereo mode {mode!r} as requested ({describe_context(window.ctx)})"
     logger.info(line)
     return Display(window, mode, mode, line)

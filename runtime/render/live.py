@@ -14,6 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .context import msaa_samples
 from .hud import HudState
 from .presenters import DISPLAY_ONLY_MODES, OffscreenTarget, make_presenter, output_size
 from .scene import FighterPose, Scene, SceneState, character_colour
@@ -59,7 +60,7 @@ class LiveRenderer:
             self.target = window.target()
         else:
             size = eye_size or (headless_eye_size(self.screens[0]) if view == "wall" else (960, 540))
-            self.target = OffscreenTarget(ctx, output_size(stereo, size))
+            self.target = OffscreenTarget(ctx, output_size(stereo, size), samples=msaa_samples(ctx))
         self.frames = 0
 
     def draw(self, positions: np.ndarray, parents: np.ndarray, character: str, head_eyes, head_target,

@@ -105,22 +105,29 @@ def hall_triangles(back_z: float = -4.0, half_width: float = 6.0, front_z: float
     far, near = 0.55, 1.0  # brightness at the back wall, at the front
     def depth(z):
         return far + (near - far) * (z - b) / (f - b)
-    # floor (y = -0.004), darker at the back
-    fb, ff = _shade(HALL_FLOOR, depth(b)), _shade(HALL_FLOOR, depth(f))
-    _quad(rows, (-w, -0.004, b), (-w, -0.004, f), (w, -0.004, f), (w, -0.004, b), fb, ff, ff, fb)
-    # floor boards: slightly lighter strips every 0.6 m along z
-    for i, x in enumerate(np.arange(-w, w, 0.3)):
-        if i % 2:
-            lb, lf = _shade(HALL_FLOOR, 1.12 * depth(b)), _shade(HALL_FLOOR, 1.12 * depth(f))
-            _quad(rows, (x, -0.0035, b), (x, -0.0035, f), (x + 0.3, -0.0035, f), (x + 0.3, -0.0035, b),
-                  lb, lf, lf, lb)
-    # mat border and mat (y = -0.002, -0.0015)
+    # floor boards (0.3 m strips along z, alternately lighter), the mat's border and the mat:
+    # one layer, no overlaps (every floor pixel is shaded once: llvmpipe's cost is fill)
     e = 0.12
-    bb, bf = _shade(HALL_MAT_BORDER, depth(z0)), _shade(HALL_MAT_BORDER, depth(z1))
-    _quad(rows, (x0 - e, -0.002, z0 - e), (x0 - e, -0.002, z1 + e), (x1 + e, -0.002, z1 + e),
-          (x1 + e, -0.002, z0 - e), bb, bf, bf, bb)
-    mb, mf = _shade(HALL_MAT, depth(z0)), _shade(HALL_MAT, depth(z1))
-    _quad(rows, (x0, -0.0015, z0), (x0, -0.0015, z1), (x1, -0.0015, z1), (x1, -0.0015, z0), mb, mf, mf, mb)
+    def floor_rect(xa, xb, za, zb, colour, y=-0.004):
+        if xb - xa > 1e-6 and zb - za > 1e-6:
+            ca, cb = _shade(colour, depth(za)), _shade(colour, depth(zb))
+            _quad(rows, (xa, y, za), (xa, y, zb), (xb, y, zb), (xb, y, za), ca, cb, cb, ca)
+    ox0, ox1, oz0, oz1 = x0 - e, x1 + e, z0 - e, z1 + e
+    for i, xs in enumerate(np.arange(-w, w - 1e-6, 0.3)):
+        xe = min(xs + 0.3, w)
+        colour = _shade(HALL_FLOOR, 1.12) if i % 2 else HALL_FLOOR
+        if xe <= ox0 or xs >= ox1:
+            floor_rect(xs, xe, b, f, colour)
+        else:  # the strip passes the mat: in front of it, behind it, and beside it
+            floor_rect(xs, xe, b, oz0, colour)
+            floor_rect(xs, xe, oz1, f, colour)
+            floor_rect(xs, min(xe, ox0), oz0, oz1, colour)
+            floor_rect(max(xs, ox1), xe, oz0, oz1, colour)
+    floor_rect(ox0, ox1, oz0, z0, HALL_MAT_BORDER)
+    floor_rect(ox0, ox1, z1, oz1, HALL_MAT_BORDER)
+    floor_rect(ox0, x0, z0, z1, HALL_MAT_BORDER)
+    floor_rect(x1, ox1, z0, z1, HALL_MAT_BORDER)
+    floor_rect(x0, x1, z0, z1, HALL_MAT)
     # back wall: wainscot to 1 m, plaster above, darker towards the top
     wl, wt = _shade(HALL_WALL, far), _shade(HALL_WALL, 0.75 * far)
     _quad(rows, (-w, 1.0, b), (w, 1.0, b), (w, h, b), (-w, h, b), wl, wl, wt, wt)

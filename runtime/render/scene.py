@@ -118,9 +118,17 @@ def fighter_instances(fighter: FighterPose, layout: body.BodyLayout | None = Non
     """Instance rows ``(a, b, ra, rb, colour)`` float32 ``(N, 11)`` of one fighter: the
     mannequin of :mod:`.body` when ``layout`` (the skeleton's body plan) is given, else the stick
     figure."""
+    return fighter_rows(fighter, layout)[0]
+
+
+def fighter_rows(fighter: FighterPose, layout: body.BodyLayout | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """``(rows (N, 11), casts (N,) bool)``: :func:`fighter_instances` and which rows cast a
+    floor shadow."""
     if layout is None:
-        return np.concatenate(stick_instances(fighter))
-    a, b, ra, rb, kind = body.body_primitives(layout, fighter.positions, fighter.head_forward)
+        rows = np.concatenate(stick_instances(fighter))
+        return rows, np.ones(len(rows), dtype=bool)
+    a, b, ra, rb, kind, casts = body.body_primitives(layout, fighter.positions, fighter.head_forward)
     rows = np.empty((len(a), _INSTANCE_FLOATS), dtype=np.float32)
     rows[:, 0:3], rows[:, 3:6] = a, b
     # a round cone needs |ra - rb| < |b - a|; else it is drawn as the larger sphere
@@ -130,7 +138,7 @@ def fighter_instances(fighter: FighterPose, layout: body.BodyLayout | None = Non
     rows[bad, 3:6] = rows[bad, 0:3]
     rows[:, 6], rows[:, 7] = np.where(bad, np.maximum(ra, rb), ra), np.where(bad, np.maximum(ra, rb), rb)
     rows[:, 8:11] = body.kind_colours(fighter.colour)[kind]
-    return rows
+    return rows, casts
 
 
 def shadow_instances(rows: np.ndarray, faces: np.ndarray | None = None) -> np.ndarray:
@@ -144,8 +152,8 @@ def shadow_instances(rows: np.ndarray, faces: np.ndarray | None = None) -> np.nd
     out = np.empty((len(rows), _SHADOW_FLOATS), dtype=np.float32)
     out[:, 0], out[:, 1] = a[:, 0] - s[0] * ha, a[:, 2] - s[2] * ha
     out[:, 2], out[:, 3] = b[:, 0] - s[0] * hb, b[:, 2] - s[2] * hb
-    out[:, 4] = 1.4 * rows[:, 6] + 0.04 + 0.25 * ha
-    out[:, 5] = 1.4 * rows[:, 7] + 0.04 + 0.25 * hb
+    out[:, 4] = 1.4 * rows[:, 6] + 0.04 + 0.25 * np.minimum(ha, 0.8)
+    out[:, 5] = 1.4 * rows[:, 7] + 0.04 + 0.25 * np.minimum(hb, 0.8)
     out[:, 6] = 0.17 * np.exp(-0.5 * (ha + hb) / 0.8)
     return out
 
@@ -284,10 +292,12 @@ class Scene:
 
     def update(self, state: SceneState) -> None:
         """Write this frame's instance data (all fighters, their shadows, head and target) and HUD text."""
-        rows = [fighter_instances(f, self.layout(f)) for f in state.fighters]
-        rows = np.concatenate(rows) if rows else np.zeros((0, _INSTANCE_FLOATS), dtype=np.float32)
+        parts = [fighter_rows(f, self.layout(f)) for f in state.fighters]
+        rows = (np.concatenate([r for r, _ in parts]) if parts
+                else np.zeros((0, _INSTANCE_FLOATS), dtype=np.float32))
+        casts = np.concatenate([c for _, c in parts]) if parts else np.zeros(0, dtype=bool)
         self.body.write(rows)
-        self.shadows.write(shadow_instances(rows) if self.show_grid else rows[:0, :_SHADOW_FLOATS])
+        self.shadows.write(shadow_instances(rows[casts]) if self.show_grid else rows[:0, :_SHADOW_FLOATS])
         markers = []
         for centre, radius, colour in ((state.head, HEAD_RADIUS_M, HEAD_COLOUR),
                                        (state.target, TARGET_RADIUS_M, TARGET_COLOUR)):
@@ -312,12 +322,14 @@ class Scene:
         self._u["mesh_colours"].write(colours)
         self._u["line_view_projection"].write(vp)
         if self.show_grid:
+            # the hall is the backdrop: painted in order (floor, walls, then what hangs on them)
+            # with no depth test and no depth written, which halves its cost on llvmpipe (fill
+            # bound); the grid and the soft shadows lie on the floor over it; everything after
+            # is depth-tested against the cleared depth only
+            ctx.disable(moderngl.DEPTH_TEST)
             self._hall_vao.render(moderngl.TRIANGLES, vertices=self._hall_count)
             self._grid_vao.render(moderngl.LINES, vertices=self._grid_count)
-            # soft shadows over the floor, under everything else (no depth test: nothing drawn
-            # so far is above the floor where they lie, and they write no depth)
             self._u["shadow_view_projection"].write(vp)
-            ctx.disable(moderngl.DEPTH_TEST)
             ctx.enable(moderngl.BLEND)
             ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
             self.shadows.draw()

@@ -19,7 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .context import create_headless_context
+from .context import create_headless_context, msaa_samples
 from .hud import HudState
 from .presenters import (DISPLAY_ONLY_MODES, MODES, AnaglyphPresenter, OffscreenTarget, make_presenter,
                          output_size)
@@ -229,7 +229,7 @@ def render_still(rig: StillRig, state: SceneState, *, view: str = "wall", stereo
             eye_size = (int(size[0]), int(size[1])) if size else (1280, 720)
         ss = max(1, int(supersample))
         out_w, out_h = output_size(stereo, eye_size)
-        target = OffscreenTarget(ctx, (out_w * ss, out_h * ss))
+        target = OffscreenTarget(ctx, (out_w * ss, out_h * ss), samples=msaa_samples(ctx))
         if view == "operator":
             views = (camera or OperatorCamera()).views(presenter.display_aspect(target.size), rig.ipd)
         scene = Scene(ctx, rig.screens, hud_scale=ss)
