@@ -129,17 +129,15 @@ def test_the_shadow_darkens_the_floor_under_the_fighter(ctx):
     empty = render(ctx, scene, view).astype(int)
     scene.update(SceneState([FighterPose(positions, parents)]))
     image = render(ctx, scene, view).astype(int)
-    # floor points beside the feet (not covered by the body, as the scene draws it), a few cm out
-    ankles = positions[[16, 20]]
-    probes = [ankles[0] + [0.10, 0.0, 0.0], ankles[1] + [-0.10, 0.0, 0.0],
-              0.5 * (ankles[0] + ankles[1]) + [0.0, 0.0, 0.05]]
-    darker = 0
-    for p in probes:
-        x, y = view.pixels(np.array([p[0], 0.0, p[2]]), SIZE)
-        a, b = empty[int(y), int(x)], image[int(y), int(x)]
-        if b.sum() < 0.85 * a.sum():
-            darker += 1
-    assert darker >= 2
+    # around the feet, floor pixels (not the body's: its hue is the fighter's orange, and the
+    # floor is a dark red, so count pixels that kept the floor's hue) are darker than without it
+    feet = view.pixels(positions[[16, 17, 20, 21]] * [1.0, 0.0, 1.0], SIZE)
+    x0, y0 = np.floor(feet.min(axis=0)).astype(int) - 30
+    x1, y1 = np.ceil(feet.max(axis=0)).astype(int) + 30
+    a, b = empty[y0:y1, x0:x1].reshape(-1, 3), image[y0:y1, x0:x1].reshape(-1, 3)
+    cos = (a * b).sum(axis=1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1) + 1e-9)
+    shaded = (cos > 0.995) & (b.sum(axis=1) < 0.88 * a.sum(axis=1))
+    assert shaded.sum() > 150
     # far from the fighter the floor is untouched
     x, y = view.pixels(np.array([0.0, 0.0, -2.6]), SIZE)
     assert 0 <= x < SIZE[0] and 0 <= y < SIZE[1]

@@ -197,7 +197,8 @@ def body_primitives(layout: BodyLayout, positions: np.ndarray, head_forward=None
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Round cones of the body this frame: ``(a (N, 3), b (N, 3), ra (N,), rb (N,), kind (N,),
     casts (N,))`` with ``kind`` one of body, glove, shoe, face and ``casts`` whether the part
-    casts a floor shadow (the face, the neck and one of the trunk's halves do not)."""
+    casts a floor shadow (the trunk's one half, pelvis, head and legs do; the others' would
+    be faint or inside those, and each shadow quad costs fill)."""
     p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     H = stature(layout, p)
     g = {k: (np.asarray(v) * H) for k, v in GIRTHS.items()}
@@ -263,10 +264,10 @@ def body_primitives(layout: BodyLayout, positions: np.ndarray, head_forward=None
     for arm in layout.arms:
         shoulder, elbow, wrist, end = (p[j] for j in arm[-4:])
         ua, fa = g["upper_arm"], g["forearm"]
-        add(shoulder, elbow, ua[0], ua[1])
-        add(elbow, wrist, fa[0], fa[1])
+        add(shoulder, elbow, ua[0], ua[1], cast=False)   # thin and high: a faint shadow, skipped
+        add(elbow, wrist, fa[0], fa[1], cast=False)
         hand = _unit(end - wrist)
-        add(wrist + hand * 0.02 * H, wrist + hand * 0.045 * H, g["fist"] * 0.9, g["fist"], _GLOVE)
+        add(wrist + hand * 0.02 * H, wrist + hand * 0.045 * H, g["fist"] * 0.9, g["fist"], _GLOVE, cast=False)
     # legs: thigh, shank (sharing the knee's sphere), shoe from the heel to the toes
     for hip, knee, ankle, toe in ((p[j] for j in leg) for leg in layout.legs):
         th, sh, shoe = g["thigh"], g["shank"], g["shoe"]

@@ -89,6 +89,9 @@ HALL_MAT_BORDER = (0.78, 0.70, 0.52)
 HALL_WALL = (0.50, 0.46, 0.40)
 HALL_WAINSCOT = (0.24, 0.16, 0.10)
 HALL_PILLAR = (0.33, 0.23, 0.15)
+#: The plaster above the wainscot is not drawn: it is the clear colour of a scene with the hall
+#: (the dim plaster in the distance), which saves shading the upper half of every frame.
+HALL_BACKDROP = (0.50 * 0.55 * 0.82, 0.46 * 0.55 * 0.82, 0.40 * 0.55 * 0.82)
 
 
 def hall_triangles(back_z: float = -4.0, half_width: float = 6.0, front_z: float = 5.0,
@@ -96,16 +99,17 @@ def hall_triangles(back_z: float = -4.0, half_width: float = 6.0, front_z: float
                    ) -> np.ndarray:
     """The training hall behind the wall, as ``TRIANGLES`` vertices (position, colour) float32:
     floor (just below ``y = 0``, so the grid and the shadows draw over it), a mat ``(x0, x1, z0,
-    z1)`` with a border, a back wall at ``z = back_z`` and side walls at ``x = +-half_width``, each
-    with a wainscot and pilasters. Colours darken with distance and towards the floor's far end
-    and the walls' tops (a cheap light falloff that reads as depth on the wall)."""
+    z1)`` with a border, and a back wall at ``z = back_z`` with a wainscot and pilasters.
+    Colours darken towards the floor's far end and the wall's top (a cheap light falloff that
+    reads as depth on the wall). No side walls: every pixel of the wall view is shaded about
+    once (the renderer is fill bound on llvmpipe)."""
     rows: list = []
     x0, x1, z0, z1 = mat
     w, b, f, h = half_width, back_z, front_z, height
     far, near = 0.55, 1.0  # brightness at the back wall, at the front
     def depth(z):
         return far + (near - far) * (z - b) / (f - b)
-    # floor boards (0.3 m strips along z, alternately lighter), the mat's border and the mat:
+    # the floor, the mat's border and the mat:
     # one layer, no overlaps (every floor pixel is shaded once: llvmpipe's cost is fill)
     e = 0.12
     def floor_rect(xa, xb, za, zb, colour, y=-0.004):
@@ -113,49 +117,23 @@ def hall_triangles(back_z: float = -4.0, half_width: float = 6.0, front_z: float
             ca, cb = _shade(colour, depth(za)), _shade(colour, depth(zb))
             _quad(rows, (xa, y, za), (xa, y, zb), (xb, y, zb), (xb, y, za), ca, cb, cb, ca)
     ox0, ox1, oz0, oz1 = x0 - e, x1 + e, z0 - e, z1 + e
-    for i, xs in enumerate(np.arange(-w, w - 1e-6, 0.3)):
-        xe = min(xs + 0.3, w)
-        colour = _shade(HALL_FLOOR, 1.12) if i % 2 else HALL_FLOOR
-        if xe <= ox0 or xs >= ox1:
-            floor_rect(xs, xe, b, f, colour)
-        else:  # the strip passes the mat: in front of it, behind it, and beside it
-            floor_rect(xs, xe, b, oz0, colour)
-            floor_rect(xs, xe, oz1, f, colour)
-            floor_rect(xs, min(xe, ox0), oz0, oz1, colour)
-            floor_rect(max(xs, ox1), xe, oz0, oz1, colour)
+    for xs, xe in ((-w, ox0), (ox1, w)):   # beside the mat
+        floor_rect(xs, xe, b, f, HALL_FLOOR)
+    floor_rect(ox0, ox1, b, oz0, HALL_FLOOR)  # behind it
+    floor_rect(ox0, ox1, oz1, f, HALL_FLOOR)  # in front of it
     floor_rect(ox0, ox1, oz0, z0, HALL_MAT_BORDER)
     floor_rect(ox0, ox1, z1, oz1, HALL_MAT_BORDER)
     floor_rect(ox0, x0, z0, z1, HALL_MAT_BORDER)
     floor_rect(x1, ox1, z0, z1, HALL_MAT_BORDER)
     floor_rect(x0, x1, z0, z1, HALL_MAT)
-    # back wall: wainscot to 1 m, plaster above, darker towards the top
-    wl, wt = _shade(HALL_WALL, far), _shade(HALL_WALL, 0.75 * far)
-    _quad(rows, (-w, 1.0, b), (w, 1.0, b), (w, h, b), (-w, h, b), wl, wl, wt, wt)
+    # back wall: wainscot to 1 m; the plaster above it is the clear colour (HALL_BACKDROP)
     ws = _shade(HALL_WAINSCOT, far)
     _quad(rows, (-w, 0.0, b), (w, 0.0, b), (w, 1.0, b), (-w, 1.0, b), ws, ws, ws, ws)
-    # side walls (x = -w facing +x, x = +w facing -x), brighter towards the front
-    for sx in (-1.0, 1.0):
-        x = sx * w
-        pb, pf = _shade(HALL_WALL, 0.9 * far), _shade(HALL_WALL, 0.9 * depth(f))
-        pt_b, pt_f = _shade(HALL_WALL, 0.7 * far), _shade(HALL_WALL, 0.7 * depth(f))
-        _quad(rows, (x, 1.0, b), (x, 1.0, f), (x, h, f), (x, h, b), pb, pf, pt_f, pt_b)
-        sb, sf = _shade(HALL_WAINSCOT, 0.9 * far), _shade(HALL_WAINSCOT, 0.9 * depth(f))
-        _quad(rows, (x, 0.0, b), (x, 0.0, f), (x, 1.0, f), (x, 1.0, b), sb, sf, sf, sb)
-    # pilasters on the back wall every 1.5 m, and along the side walls every 1.5 m
-    for x in np.arange(-w + 0.75, w, 1.5):
+    # pilasters on the back wall every 1.5 m
+    for x in np.arange(-4.5, 4.51, 2.25):
         c, ct = _shade(HALL_PILLAR, far), _shade(HALL_PILLAR, 0.8 * far)
         _quad(rows, (x - 0.12, 0.0, b + 0.01), (x + 0.12, 0.0, b + 0.01), (x + 0.12, h, b + 0.01),
               (x - 0.12, h, b + 0.01), c, c, ct, ct)
-    for sx in (-1.0, 1.0):
-        for z in np.arange(b + 1.5, f, 1.5):
-            c = _shade(HALL_PILLAR, depth(z))
-            ct = _shade(HALL_PILLAR, 0.8 * depth(z))
-            x = sx * (w - 0.01)
-            _quad(rows, (x, 0.0, z - 0.12), (x, 0.0, z + 0.12), (x, h, z + 0.12), (x, h, z - 0.12),
-                  c, c, ct, ct)
-    # a ceiling beam along the top of the back wall
-    c = _shade(HALL_PILLAR, 0.7 * far)
-    _quad(rows, (-w, h - 0.25, b + 0.02), (w, h - 0.25, b + 0.02), (w, h, b + 0.02), (-w, h, b + 0.02), c)
     return np.asarray(rows, dtype=np.float32)
 
 

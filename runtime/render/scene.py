@@ -152,9 +152,9 @@ def shadow_instances(rows: np.ndarray, faces: np.ndarray | None = None) -> np.nd
     out = np.empty((len(rows), _SHADOW_FLOATS), dtype=np.float32)
     out[:, 0], out[:, 1] = a[:, 0] - s[0] * ha, a[:, 2] - s[2] * ha
     out[:, 2], out[:, 3] = b[:, 0] - s[0] * hb, b[:, 2] - s[2] * hb
-    out[:, 4] = 1.4 * rows[:, 6] + 0.04 + 0.25 * np.minimum(ha, 0.8)
-    out[:, 5] = 1.4 * rows[:, 7] + 0.04 + 0.25 * np.minimum(hb, 0.8)
-    out[:, 6] = 0.17 * np.exp(-0.5 * (ha + hb) / 0.8)
+    out[:, 4] = 1.3 * rows[:, 6] + 0.03 + 0.15 * np.minimum(ha, 0.8)
+    out[:, 5] = 1.3 * rows[:, 7] + 0.03 + 0.15 * np.minimum(hb, 0.8)
+    out[:, 6] = 0.30 * np.exp(-0.5 * (ha + hb) / 0.6)
     return out
 
 
@@ -202,8 +202,9 @@ class Scene:
     """The rig's virtual room on one GL context.
 
     ``screens``: the rig's screens (``lower_left``/``lower_right``/``upper_left``), outlined in
-    operator views. ``grid``: draw the room (the training hall, the floor grid and the fighters'
-    floor shadows); without it the fighters float on the background colour (pixel tests).
+    operator views. ``grid``: draw the room (the training hall, the fighters' soft floor shadows and,
+    in operator views, the metric floor grid); without it the fighters float on the background
+    colour (pixel tests).
     ``hud``: make the HUD (needs Pillow), its text ``hud_scale`` times the normal size (for
     supersampled stills).
     """
@@ -212,6 +213,8 @@ class Scene:
                  background: Sequence[float] = BACKGROUND, grid: bool = True, hud: bool = True,
                  hud_scale: int = 1, capacity: int = 256):
         self.ctx = ctx
+        if grid and tuple(background) == tuple(BACKGROUND):
+            background = meshes.HALL_BACKDROP  # the hall's plaster wall is the clear colour
         self.background = tuple(float(c) for c in background)
         self.show_grid = grid
         self.mesh_program = ctx.program(vertex_shader=shaders.MESH_VERTEX,
@@ -328,7 +331,8 @@ class Scene:
             # is depth-tested against the cleared depth only
             ctx.disable(moderngl.DEPTH_TEST)
             self._hall_vao.render(moderngl.TRIANGLES, vertices=self._hall_count)
-            self._grid_vao.render(moderngl.LINES, vertices=self._grid_count)
+            if operator:  # the metric grid is the operator's; the user sees the hall
+                self._grid_vao.render(moderngl.LINES, vertices=self._grid_count)
             self._u["shadow_view_projection"].write(vp)
             ctx.enable(moderngl.BLEND)
             ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
