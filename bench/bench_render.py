@@ -5,9 +5,12 @@ and ``ctx.finish()`` (the GPU work done, as a swap would need). Figure: the medi
 the best of several rounds (the machine is shared; the detail gives the median round and the
 load average too).
 The wall view of the default 3 m x 2.25 m wall from a standing viewer 1.5 m away, the fighter
-being CMU 135_09 frame 0 (or the built-in mannequin without data). Goals (issue 9): mono
+being CMU 135_09 frame 0 (or the built-in mannequin without data), drawn as the mannequin body in
+the training hall with its floor shadow. Goals (issue 9): mono
 >= 120 frames/s, a stereo pair >= 60 pairs/s. Frame-sequential shows one eye per frame, so its
-pair is two frames. Quad-buffer needs a GPU with stereo visuals and is not measured here.
+pair is two frames. Quad-buffer needs a GPU with stereo visuals and is not measured here. The
+figures are without multisampling (the goals' setting); ``render_mono_msaa_fps`` gives mono with
+the 4x multisampling that stills and windows ask for, for reference (costly on llvmpipe).
 """
 
 from __future__ import annotations
@@ -53,7 +56,7 @@ def _frame_seconds(ctx, scene, state, presenter, views, target, rounds: int, fra
 def run(data_dir: Path, quick: bool = False) -> list[Figure]:
     """Measure and return the figures (frames/s for mono, pairs/s for stereo)."""
     try:
-        from vrfighter.runtime.render.context import RenderContextError, create_headless_context
+        from vrfighter.runtime.render.context import RenderContextError, create_headless_context, msaa_samples
         from vrfighter.runtime.render.presenters import OffscreenTarget, make_presenter, output_size
         from vrfighter.runtime.render.scene import Scene
         from vrfighter.runtime.render.still import default_rig, mannequin, pose_from_file, still_state
@@ -81,9 +84,9 @@ def run(data_dir: Path, quick: bool = False) -> list[Figure]:
     where = f"{SIZE[0]}x{SIZE[1]} per eye, {gpu}, wall view, {pose}, load {load:.1f}/{os.cpu_count()} cores"
     figures = []
 
-    def measure(mode, operator=False, camera_views=None):
+    def measure(mode, operator=False, camera_views=None, samples=0):
         presenter = make_presenter(mode, ctx)
-        target = OffscreenTarget(ctx, output_size(mode, SIZE))
+        target = OffscreenTarget(ctx, output_size(mode, SIZE), samples=samples)
         v = camera_views(presenter.display_aspect(target.size)) if camera_views else views
         best, typical = _frame_seconds(ctx, scene, state, presenter, v, target, rounds, frames, operator)
         presenter.release()
@@ -99,6 +102,12 @@ def run(data_dir: Path, quick: bool = False) -> list[Figure]:
     figures.append(Figure("render_operator_fps", 1.0 / op, "frames/s",
                           f"operator view with head, target, outlines and HUD; {op * 1000:.1f} ms/frame "
                           f"(median round {typical * 1000:.1f})"))
+    samples = msaa_samples(ctx)
+    if samples:
+        ms, typical, _ = measure("mono", samples=samples)
+        figures.append(Figure("render_mono_msaa_fps", 1.0 / ms, "frames/s",
+                              f"mono with {samples}x multisampling (what stills, headless live targets and "
+                              f"windows ask for); {ms * 1000:.1f} ms/frame (median round {typical * 1000:.1f})"))
     for mode in STEREO_MODES:
         seconds, typical, out = measure(mode)
         per = 2.0 if mode == "frame-sequential" else 1.0
