@@ -260,25 +260,30 @@ def body_primitives(layout: BodyLayout, positions: np.ndarray, head_forward=None
     add(eyes - side * 0.020 * H, eyes + side * 0.020 * H, g["visor"], g["visor"], _FACE)
     nose = crown - u * 0.040 * H
     add(nose + f * 0.020 * H, nose + f * 0.043 * H, g["nose"] * 1.3, g["nose"], _FACE)
-    # arms: upper arm, forearm (sharing the elbow's sphere), fist
-    for arm in layout.arms:
-        shoulder, elbow, wrist, end = (p[j] for j in arm[-4:])
-        ua, fa = g["upper_arm"], g["forearm"]
-        add(shoulder, elbow, ua[0], ua[1], cast=False)   # thin and high: a faint shadow, skipped
-        add(elbow, wrist, fa[0], fa[1], cast=False)
-        hand = _unit(end - wrist)
-        add(wrist + hand * 0.02 * H, wrist + hand * 0.045 * H, g["fist"] * 0.9, g["fist"], _GLOVE, cast=False)
-    # legs: thigh, shank (sharing the knee's sphere), shoe from the heel to the toes
-    for hip, knee, ankle, toe in ((p[j] for j in leg) for leg in layout.legs):
-        th, sh, shoe = g["thigh"], g["shank"], g["shoe"]
-        add(hip, knee, th[0], th[1])
-        add(knee, ankle, sh[0], sh[1])
-        down = _unit(knee - ankle, (0.0, 1.0, 0.0))
-        foot = toe - ankle
-        heel = ankle - down * 0.012 * H - _unit(foot) * 0.01 * H
-        add(heel, toe + down * 0.6 * shoe[1] - _unit(foot) * shoe[1] * 0.5, shoe[0], shoe[1], _SHOE)
-    return (np.asarray(a_list), np.asarray(b_list), np.asarray(ra_list), np.asarray(rb_list),
-            np.asarray(kinds), np.asarray(casts))
+    # the limbs at once, arms then legs: (proximal, middle, distal, end) joints of each
+    q = p[np.array([arm[-4:] for arm in layout.arms] + [list(leg) for leg in layout.legs])]  # (4, 4, 3)
+    radii = np.array([[*g["upper_arm"], *g["forearm"]]] * 2 + [[*g["thigh"], *g["shank"]]] * 2)
+    # upper arm and forearm (thigh and shank) share the elbow's (knee's) sphere
+    seg_a, seg_b = q[:, 0:2].reshape(-1, 3), q[:, 1:3].reshape(-1, 3)
+    seg_ra, seg_rb = radii[:, [0, 2]].reshape(-1), radii[:, [1, 3]].reshape(-1)
+    seg_cast = np.repeat([False, False, True, True], 2)  # arms are thin and high: faint, skipped
+    # fists along the hand, a little beyond the wrist
+    wrist = q[:2, 2]
+    hand = _unit(q[:2, 3] - wrist)
+    fist = g["fist"]
+    # shoes from the heel (under and behind the ankle) to the toes, resting on the sole
+    knee, ankle, toe = q[2:, 1], q[2:, 2], q[2:, 3]
+    down = _unit(knee - ankle, (0.0, 1.0, 0.0))
+    along = _unit(toe - ankle)
+    shoe = g["shoe"]
+    heel = ankle - down * (0.012 * H) - along * (0.01 * H)
+    tip = toe + down * (0.6 * shoe[1]) - along * (0.5 * shoe[1])
+    return (np.concatenate([np.asarray(a_list), seg_a, wrist + hand * (0.02 * H), heel]),
+            np.concatenate([np.asarray(b_list), seg_b, wrist + hand * (0.045 * H), tip]),
+            np.concatenate([np.asarray(ra_list), seg_ra, [0.9 * fist] * 2, [shoe[0]] * 2]),
+            np.concatenate([np.asarray(rb_list), seg_rb, [fist] * 2, [shoe[1]] * 2]),
+            np.concatenate([np.asarray(kinds), np.full(8, _BODY), [_GLOVE] * 2, [_SHOE] * 2]),
+            np.concatenate([np.asarray(casts), seg_cast, [False] * 2, [True] * 2]))
 
 
 def kind_colours(colour) -> np.ndarray:
