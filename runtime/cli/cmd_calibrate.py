@@ -23,6 +23,8 @@ import sys
 import time
 from pathlib import Path
 
+from . import args as A
+
 
 class UsageError(Exception):
     """Bad command-line input; the message names the option."""
@@ -46,16 +48,16 @@ def register(sub) -> None:
     how.add_argument("--markers", action="store_true", help="markers lie on all the points at once")
     how.add_argument("--pointer", metavar="SPEC", help="a pointer held on each point in turn: tool:ID, "
                      "body:ID, flystick:ID or marker")
-    room.add_argument("--max-residual-mm", type=float, metavar="MM",
+    room.add_argument("--max-residual-mm", type=A.positive, metavar="MM",
                       help="refuse when a point's residual exceeds this (default: the procedure's threshold)")
     room.set_defaults(func=run_room)
 
     gl = csub.add_parser("glasses", help="the glasses' marker layout from frames of them held still")
     _common(gl)
-    gl.add_argument("--count", type=int, metavar="N", help="markers on the glasses (default: as in the rig)")
+    gl.add_argument("--count", type=A.int_range(3, 64), metavar="N", help="markers on the glasses (default: as in the rig)")
     gl.add_argument("--keep-frame", action="store_true",
                     help="express the layout in the frame of the rig's current layout (keeps eye_centre_mm valid)")
-    gl.add_argument("--max-rigidity-mm", type=float, metavar="MM",
+    gl.add_argument("--max-rigidity-mm", type=A.positive, metavar="MM",
                     help="refuse when a marker scatters more than this (RMS) after alignment "
                          "(default: the procedure's threshold)")
     gl.set_defaults(func=run_glasses)
@@ -68,9 +70,9 @@ def register(sub) -> None:
                      "corners_room_m (lower-left, lower-right, upper-right, upper-left)")
     sc.add_argument("--screen", action="append", metavar="NAME",
                     help="screen(s) touched, in order (default: every screen of the rig)")
-    sc.add_argument("--max-planarity-mm", type=float, metavar="MM", help="default: the procedure's threshold")
-    sc.add_argument("--max-angle-deg", type=float, metavar="DEG", help="default: the procedure's threshold")
-    sc.add_argument("--max-corner-mm", type=float, metavar="MM", help="default: the procedure's threshold")
+    sc.add_argument("--max-planarity-mm", type=A.positive, metavar="MM", help="default: the procedure's threshold")
+    sc.add_argument("--max-angle-deg", type=A.positive, metavar="DEG", help="default: the procedure's threshold")
+    sc.add_argument("--max-corner-mm", type=A.positive, metavar="MM", help="default: the procedure's threshold")
     sc.set_defaults(func=run_screens)
 
 
@@ -81,12 +83,12 @@ def _common(p) -> None:
     src = p.add_argument_group("measurements")
     src.add_argument("--recording", metavar="REC", help="a recording from `vrfighter tracker record`")
     src.add_argument("--live", action="store_true", help="receive from the tracker (the rig's [tracker] settings)")
-    src.add_argument("--duration", type=float, default=2.0, metavar="S",
+    src.add_argument("--duration", type=A.positive, default=2.0, metavar="S",
                      help="live: seconds to record (per point with a pointer: 1 s)")
     p.add_argument("--tip-mm", metavar="X,Y,Z", help="pointer tip offset in the body frame (body/flystick pointers)")
-    p.add_argument("--still-mm", type=float, default=3.0, metavar="R",
+    p.add_argument("--still-mm", type=A.positive, default=3.0, metavar="R",
                    help="a pointer is still while it stays within R mm")
-    p.add_argument("--still-s", type=float, default=0.5, metavar="S", help="... for at least S seconds")
+    p.add_argument("--still-s", type=A.non_negative, default=0.5, metavar="S", help="... for at least S seconds")
     p.add_argument("--force", action="store_true", help="write even when the residuals exceed the thresholds")
     p.add_argument("--dry-run", action="store_true", help="compute and report, write nothing")
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -20,6 +20,8 @@ import json
 import sys
 from pathlib import Path
 
+from . import args as A
+
 
 def register(subparsers) -> None:
     """Add ``data where``, ``data fetch`` and ``data survey`` to the top-level subcommands."""
@@ -54,7 +56,7 @@ def register(subparsers) -> None:
                             "assimp-boxing-toes")
     fetch.add_argument("--manifest", metavar="FILE",
                        help="another manifest TOML (default: the packaged one)")
-    fetch.add_argument("--timeout", metavar="SECONDS", type=float, default=60.0,
+    fetch.add_argument("--timeout", metavar="SECONDS", type=A.positive, default=60.0,
                        help="network timeout per request (default: 60)")
     fetch.add_argument("--no-progress", action="store_true", help="no progress bar")
     fetch.add_argument("--json", action="store_true", help="print the report as JSON")

@@ -26,6 +26,8 @@ import sys
 import warnings
 from pathlib import Path
 
+from . import args as A
+
 
 def register(sub, members=()) -> None:
     """Add ``db build``, ``db info`` and ``db report`` to the subcommand parser ``sub``, then call
@@ -42,7 +44,7 @@ def register(sub, members=()) -> None:
     build.add_argument("--out", metavar="FILE", help="cache file to write (default: the user cache, "
                                                      "one file per data directory)")
     build.add_argument("--rebuild", action="store_true", help="ignore the existing cache (cold build)")
-    build.add_argument("--clusters", type=int, metavar="K",
+    build.add_argument("--clusters", type=A.positive_int, metavar="K",
                        help="number of pose clusters (default: one per 14 poses)")
     build.add_argument("--no-progress", action="store_true", help="no progress bar")
     build.add_argument("--json", action="store_true", help="print the summary as JSON")

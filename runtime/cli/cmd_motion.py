@@ -8,6 +8,8 @@ import json
 import sys
 from pathlib import Path
 
+from . import args as A
+
 
 def register(sub, members=()) -> None:
     """Add ``motion info``, ``motion export`` and ``motion retarget`` to the subcommand parser
@@ -48,7 +50,7 @@ def _common(parser) -> None:
     parser.add_argument("file", metavar="FILE", help="a .bvh, .amc or .asf file")
     parser.add_argument("--asf", metavar="SKELETON.asf", help="ASF skeleton of an AMC file "
                         "(default: the .asf beside it whose name prefixes the AMC's)")
-    parser.add_argument("--scale", type=float, metavar="M_PER_UNIT",
+    parser.add_argument("--scale", type=A.positive, metavar="M_PER_UNIT",
                         help="metres per file unit, overriding the file or the size-based guess")
     parser.add_argument("--body-map", metavar="TOML", help="TOML file overriding canonical body points")
 

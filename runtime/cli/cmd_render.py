@@ -19,6 +19,8 @@ import json
 import sys
 from pathlib import Path
 
+from . import args as A
+
 
 def register(sub) -> None:
     """Add ``render-still`` to the subcommand parser ``sub``."""
@@ -39,18 +41,18 @@ def register(sub) -> None:
                         help=f"presenter: {', '.join(still_modes)} (default: mono); quad and "
                              "frame-sequential need a display")
     parser.add_argument("--screen", metavar="NAME", help="which screen of the rig (default: the first)")
-    parser.add_argument("--size", metavar="WxH", help="each eye's image in pixels (default: 1280 wide "
+    parser.add_argument("--size", metavar="WxH", type=A.size, help="each eye's image in pixels (default: 1280 wide "
                         "at the screen's aspect; 1280x720 for the operator view)")
-    parser.add_argument("--supersample", type=int, default=2, metavar="N",
+    parser.add_argument("--supersample", type=A.int_range(1, 8), default=2, metavar="N",
                         help="render N times larger and average down (default: 2; 1 = exact pixels)")
     parser.add_argument("--out", required=True, metavar="PNG", help="output image")
     parser.add_argument("--json", action="store_true", help="print what was rendered as one JSON object")
     parser.set_defaults(func=run)
 
 
-def _parse_size(text: str | None) -> tuple[int, int] | None:
-    if text is None:
-        return None
+def _parse_size(text) -> tuple[int, int] | None:
+    if text is None or isinstance(text, tuple):  # already checked by args.size
+        return text
     w, sep, h = text.lower().partition("x")
     try:
         size = (int(w), int(h))

@@ -25,6 +25,8 @@ import os
 import sys
 from pathlib import Path
 
+from . import args as A
+
 DEMO_DURATION_S = 20.0
 
 
@@ -39,10 +41,10 @@ def register(sub) -> None:
                    help="--sim: hide the glasses' markers (all, or IDS) from START to END s; repeatable")
     p.add_argument("--headless", action="store_true", help="no window: render offscreen, frames paced by a clock")
     p.add_argument("--no-render", action="store_true", help="do not render at all (headless)")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument("--duration", type=A.positive, metavar="S", help="stop after S seconds")
     p.add_argument("--commands", metavar="FILE", help="command script: lines 'TIME COMMAND'")
     p.add_argument("--character", metavar="NAME", help="starting character (default: the rig's, else the first)")
-    p.add_argument("--stereo", metavar="MODE", help="presenter (default: the rig's display.stereo)")
+    p.add_argument("--stereo", metavar="MODE", type=A.stereo_mode, help="presenter (default: the rig's display.stereo)")
     p.add_argument("--view", choices=("wall", "operator"), help="what the window shows (default: operator "
                    "with --sim, else wall)")
     p.add_argument("--mode", choices=("follow", "fixed"), default="follow",
@@ -50,8 +52,8 @@ def register(sub) -> None:
     p.add_argument("--log", metavar="FILE", help="session log (default: <rig log directory>/session-TIME.jsonl)")
     p.add_argument("--report", metavar="DIR", help="write the report here (default: beside the log)")
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
-    p.add_argument("--port", type=int, metavar="PORT", help="tracker UDP port (default: the rig's; --sim: a free one)")
-    p.add_argument("--seed", type=int, default=0, help="--sim: seed of the simulated noise and sway")
+    p.add_argument("--port", type=A.port, metavar="PORT", help="tracker UDP port (default: the rig's; --sim: a free one)")
+    p.add_argument("--seed", type=A.non_negative_int, default=0, help="--sim: seed of the simulated noise and sway")
     p.add_argument("--no-devices", action="store_true", help="do not open the rig's optional devices")
     p.add_argument("--no-fetch", action="store_true",
                    help="do not download the default datasets when no data directory exists yet")

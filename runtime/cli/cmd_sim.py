@@ -18,6 +18,8 @@ import threading
 import time
 from contextlib import ExitStack
 
+from . import args as A
+
 DEFAULT_DATA_PORT = 5000
 """DTrack's usual data port: :data:`vrfighter.sim.sender.DEFAULT_DATA_PORT` (a test checks they agree;
 the parser does not import the simulator)."""
@@ -35,22 +37,22 @@ def register(sub) -> None:
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     net = p.add_argument_group("network")
     net.add_argument("--host", default="127.0.0.1", help="destination host of the datagrams")
-    net.add_argument("--port", type=int, default=DEFAULT_DATA_PORT, help="destination UDP port")
+    net.add_argument("--port", type=A.port, default=DEFAULT_DATA_PORT, help="destination UDP port")
     net.add_argument("--multicast", metavar="GROUP", help="send to this multicast group "
                      "(e.g. 224.0.1.0) instead of --host")
-    net.add_argument("--ttl", type=int, default=1, help="multicast TTL")
+    net.add_argument("--ttl", type=A.int_range(0, 255), default=1, help="multicast TTL")
     net.add_argument("--interface", metavar="ADDR", help="local IPv4 address to send multicast from")
-    net.add_argument("--source-port", type=int, default=0, metavar="PORT",
+    net.add_argument("--source-port", type=A.port, default=0, metavar="PORT",
                      help="UDP port to send from (a real controller uses 50107); 0 = any")
-    net.add_argument("--rate", type=float, default=60.0, help=f"frame rate in Hz (1..{MAX_RATE_HZ:g})")
+    net.add_argument("--rate", type=A.positive, default=60.0, help=f"frame rate in Hz (1..{MAX_RATE_HZ:g})")
     net.add_argument("--command-port", default=str(DEFAULT_COMMAND_PORT), metavar="PORT",
                      help="TCP port of the remote-command server; 0 = any free port, 'off' = none")
     net.add_argument("--bind", metavar="ADDR", help="address the command server listens on "
                      "(default: 127.0.0.1 when sending to this host, else 0.0.0.0)")
     net.add_argument("--wait-start", action="store_true",
                      help="send nothing until a client sends 'dtrack2 tracking start'")
-    net.add_argument("--loss", type=float, default=0.0, metavar="P", help="probability a datagram is lost")
-    net.add_argument("--jitter-ms", type=float, default=0.0, metavar="J",
+    net.add_argument("--loss", type=A.probability, default=0.0, metavar="P", help="probability a datagram is lost")
+    net.add_argument("--jitter-ms", type=A.non_negative, default=0.0, metavar="J",
                      help="each datagram leaves up to J ms late (uniform), the schedule does not drift")
 
     user = p.add_argument_group("user and tracker")
@@ -58,25 +60,25 @@ def register(sub) -> None:
                       help="head motion model, or a head-pose CSV file (time_s,x_m,y_m,z_m,qw,qx,qy,qz)")
     user.add_argument("--layout", metavar="TOML", help="marker layout: a TOML file with "
                       "markers_mm = [[x, y, z], ...] (top level or in [glasses]), mm, glasses frame")
-    user.add_argument("--body-id", type=int, default=None, help="6d body id of the glasses (default 0)")
+    user.add_argument("--body-id", type=A.non_negative_int, default=None, help="6d body id of the glasses (default 0)")
     user.add_argument("--calibration", choices=("powerwall", "normal"), default="powerwall",
                       help="room calibration the controller reports in (powerwall = Y up = room axes)")
-    user.add_argument("--noise-mm", type=float, default=0.5, help="marker noise, standard deviation "
+    user.add_argument("--noise-mm", type=A.non_negative, default=0.5, help="marker noise, standard deviation "
                       "per coordinate in mm")
     user.add_argument("--occlude", default="", metavar="IDS",
                       help="layout marker indices never seen, 0-based, e.g. '0,3'")
     user.add_argument("--hide", action="append", default=[], metavar="START:END[:IDS]",
                       help="hide markers (all, or the 0-based IDS) from START to END seconds; "
                            "repeatable, e.g. --hide 2:2.5 --hide 4:6:0,1")
-    user.add_argument("--dropout", type=float, default=0.0, metavar="P",
+    user.add_argument("--dropout", type=A.probability, default=0.0, metavar="P",
                       help="probability per frame that each other marker is not seen")
-    user.add_argument("--stray", type=int, default=0, metavar="N", help="stray reflections per frame")
+    user.add_argument("--stray", type=A.int_range(0, 1000), default=0, metavar="N", help="stray reflections per frame")
     user.add_argument("--shuffle-markers", action="store_true", help="3d markers in random order")
     user.add_argument("--no-markers", action="store_true", help="do not send the 3d line")
-    user.add_argument("--seed", type=int, default=0, help="seed of all randomness")
+    user.add_argument("--seed", type=A.non_negative_int, default=0, help="seed of all randomness")
 
     run = p.add_argument_group("run")
-    run.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: "
+    run.add_argument("--duration", type=A.positive, metavar="S", help="stop after S seconds (default: "
                      "until interrupted, or the end of a replay)")
     run.add_argument("--replay", metavar="RECORDING", help="resend a recording from "
                      "`vrfighter tracker record` with its timing (motion options are ignored)")
@@ -115,7 +117,9 @@ def load_layout(path: str):
         with open(path, "rb") as fh:
             doc = tomllib.load(fh)
     except (OSError, tomllib.TOMLDecodeError) as err:
-        raise UsageError(f"--layout {path}: {err}") from None
+        raise UsageError(f"--layout {path}: {getattr(err, 'strerror', None) or err}") from None
+    except UnicodeDecodeError as err:
+        raise UsageError(f"--layout {path}: not UTF-8 text (byte {err.start}); save it as UTF-8") from None
     table = doc.get("glasses", doc)
     try:
         return GlassesBody.from_mapping(table)

@@ -10,17 +10,20 @@ import json
 import sys
 from pathlib import Path
 
+from . import args as A
+
 
 def _options(parser) -> None:
     parser.add_argument("--character", required=True, metavar="NAME", help="a character of the library")
     parser.add_argument("--characters-file", metavar="TOML", help="character library (default: the shipped one)")
     parser.add_argument("--limb", required=True, help="left_hand, right_hand, left_foot or right_foot")
-    parser.add_argument("--target", required=True, nargs=3, type=float, metavar=("X", "Y", "Z"),
+    parser.add_argument("--target", required=True, nargs=3, type=A.finite, metavar=("X", "Y", "Z"),
                         help="target in the fighter's root frame (m; X left, Y up, Z forward)")
     parser.add_argument("--mode", choices=("fixed", "follow"), default="fixed")
     parser.add_argument("--out", metavar="OUT.bvh", help="write the adapted strike as BVH")
     parser.add_argument("--cache", metavar="NPZ", help="database cache file (default: in the data dir's user cache)")
-    parser.add_argument("--fps", type=float, default=120.0, help="adaptation frame rate (default 120)")
+    parser.add_argument("--fps", type=A.number_range(1, 1000), default=120.0,
+                        help="adaptation frame rate, 1..1000 (default 120)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(func=run)
 

@@ -25,6 +25,8 @@ import json
 import sys
 from pathlib import Path
 
+from . import args as A
+
 
 def register(sub) -> None:
     """Add ``strikes`` to the top-level subcommand parser ``sub``."""
@@ -36,7 +38,7 @@ def register(sub) -> None:
     parser.add_argument("file", metavar="FILE", help="a .bvh or .amc take")
     parser.add_argument("--asf", metavar="SKELETON.asf", help="ASF skeleton of an AMC file "
                         "(default: the .asf beside it whose name prefixes the AMC's)")
-    parser.add_argument("--scale", type=float, metavar="M_PER_UNIT",
+    parser.add_argument("--scale", type=A.positive, metavar="M_PER_UNIT",
                         help="metres per file unit, overriding the file or the size-based guess")
     parser.add_argument("--annotations", metavar="DIR",
                         help="annotation directory mirroring the data directory (its sidecar wins "

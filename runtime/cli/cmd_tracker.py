@@ -22,6 +22,8 @@ import json
 import sys
 import time
 
+from . import args as A
+
 DEFAULT_PORT = 5000
 """DTrack's usual data port: :data:`vrfighter.drivers.receiver.DEFAULT_PORT` (a test checks they
 agree; the parser does not import the drivers)."""
@@ -67,7 +69,7 @@ def _positive_float(text: str) -> float:
 
 
 def _common(parser) -> None:
-    parser.add_argument("--port", type=int, default=DEFAULT_PORT,
+    parser.add_argument("--port", type=A.port, default=DEFAULT_PORT,
                         help=f"UDP port DTrack sends to (default {DEFAULT_PORT})")
     parser.add_argument("--multicast", metavar="GROUP", help="join this multicast group (224.0.0.0/4)")
     parser.add_argument("--interface", metavar="IP",
