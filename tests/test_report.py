@@ -218,3 +218,28 @@ def test_report_of_a_session_driven_by_the_real_pieces(tmp_path):
     assert s["hit_error_m"]["max"] < 1e-6
     assert s["events"]["tracking_lost"] == 1 and s["events"]["tracking_reacquired"] == 2   # first + after loss
     assert s["characters"] == ["child"]
+
+
+def test_report_of_a_log_with_infinite_times_writes_its_summary(tmp_path, capsys):
+    """Issue 17: `report` on a log row with "t": Infinity (matplotlib ValueError before) exits 0,
+    writes summary.json with the dropped rows noted, and carries the end record's stop reason."""
+    path = tmp_path / "s.jsonl"
+    make_session(path)
+    with open(path, "a", encoding="utf-8") as fh:
+        fh.write('{"event": "frame", "t": Infinity, "head_target": [0, 1.6, 1]}\n')
+        fh.write('{"event": "frame", "t": 9.5, "head_target": [1e300, NaN, -Infinity], "frame_ms": 1e308}\n')
+        fh.write('{"event": "end", "t": 9.6, "reason": "quit"}\n')
+    out = tmp_path / "out"
+    assert cli.main(["report", str(path), "--out", str(out), "--json"]) == 0
+    assert "Traceback" not in capsys.readouterr().err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop"] == "quit" and summary["strikes"] == 4
+    assert any("not numeric" in p or "no numeric" in p for p in summary["problems"])
+    assert any("read as null" in p for p in summary["problems"])
+
+
+def test_report_of_a_log_without_end_record_says_so(tmp_path):
+    path = tmp_path / "s.jsonl"
+    make_session(path)
+    summary = write_report(path, tmp_path / "o").summary
+    assert summary["stop"].startswith("unknown")

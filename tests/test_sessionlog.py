@@ -62,7 +62,7 @@ def test_rows_round_trip_with_numpy_and_nan(tmp_path):
 
 def test_event_names_are_the_issues():
     assert EVENTS == ("command", "selection", "strike_start", "hit", "miss", "tracking_lost",
-                      "tracking_reacquired", "character")
+                      "tracking_reacquired", "character", "end")   # end: issue 17's stop record
 
 
 def test_reader_drops_truncated_last_line_and_names_it(tmp_path):
@@ -177,3 +177,20 @@ def test_kill_9_leaves_everything_up_to_the_last_second(tmp_path):
     assert frames[-1]["t"] >= last_t - 1.0
     assert frames[-1]["i"] >= last_i   # in fact nothing is lost: rows reach the kernel per line
     assert all("truncated" in p for p in contents.problems) and len(contents.problems) <= 1
+
+
+def test_end_record_and_absurd_values_are_read_with_a_note(tmp_path):
+    """Issue 17: the log ends with the stop reason; a row with "t": Infinity or absurd values is
+    dropped or nulled with a note, never an exception."""
+    path = tmp_path / "s.jsonl"
+    with SessionLog(path, make_header(), sync_interval_s=None) as slog:
+        slog.frame(t=0.1, head_target=[0, 1.6, 1])
+        slog.end("SIGTERM")
+    with open(path, "a", encoding="utf-8") as fh:
+        fh.write('{"event": "frame", "t": Infinity}\n{"event": "frame", "t": 1e300}\n')
+        fh.write('{"event": "hit", "t": 0.5, "error_m": NaN, "head_distance_m": 1e200}\n')
+    contents = read_log(path)
+    assert contents.events("end")[0]["reason"] == "SIGTERM"
+    assert len(contents.frames) == 1
+    assert contents.events("hit")[0]["error_m"] is None and contents.events("hit")[0]["head_distance_m"] is None
+    assert len(contents.problems) == 3 and any("absurd time" in p for p in contents.problems)

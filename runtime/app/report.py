@@ -15,7 +15,12 @@ Pure part: :func:`strikes_of` pairs each ``strike_start`` with its ``selection``
 ``summary.json``: ``strikes``, ``hits``, ``misses``, ``unresolved`` (strikes without a result),
 ``hit_error_m`` / ``head_distance_m`` / ``frame_time_ms`` / ``search_ms`` / ``adapt_ms``
 (``median``, ``p99``, ``max``, ``count``), ``by_limb``, ``events`` (count per name),
-``duration_s``, ``frames``, ``log``, ``problems`` (dropped lines).
+``duration_s``, ``frames``, ``log``, ``stop`` (the end record's reason, or ``"unknown (no end
+record: the session was cut short)"``), ``problems`` (dropped lines, values read as null, pictures
+that could not be drawn).
+
+``summary.json`` is always written (first, then again with the pictures' names), whatever the log
+holds; every file is written atomically (:func:`vrfighter.geom.atomic.write_atomic`).
 """
 
 from __future__ import annotations
@@ -30,7 +35,11 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from vrfighter.geom.atomic import write_atomic
+
 from .sessionlog import LogContents, read_log
+
+NO_END_RECORD = "unknown (no end record: the session was cut short)"
 
 TRAJECTORY_TAIL_S = 0.25   # seconds of trajectory shown after a strike's result
 MAX_STRIKE_PANELS = 24     # trajectory panels drawn (the rest are counted in the title)
@@ -99,7 +108,7 @@ def frame_times_ms(frames: Sequence[dict]) -> list[float]:
     logged = [f["frame_ms"] for f in frames if isinstance(f.get("frame_ms"), (int, float))]
     if logged:
         return logged
-    t = np.asarray([f["t"] for f in frames], dtype=float)
+    t = np.asarray([f["t"] for f in frames if isinstance(f.get("t"), (int, float))], dtype=float)
     return list(np.diff(t) * 1000.0) if t.size > 1 else []
 
 
@@ -122,12 +131,15 @@ def summarize(contents: LogContents) -> dict:
     events: dict[str, int] = {}
     for row in contents.events():
         events[row["event"]] = events.get(row["event"], 0) + 1
+    end = contents.events("end")
+    stop = str(end[-1].get("reason")) if end else NO_END_RECORD
     hits = sum(1 for r in results if r["event"] == "hit")
     misses = sum(1 for r in results if r["event"] == "miss")
     return {
         "log": contents.path,
         "header": {k: contents.header.get(k) for k in ("version", "started_at", "rig_file", "character_library",
                                                        "database_sha256")},
+        "stop": stop,
         "duration_s": round(contents.duration_s, 3),
         "frames": len(frames),
         "strikes": len(strikes) + len(orphans),
@@ -167,37 +179,59 @@ def write_report(log_path: str | os.PathLike, out_dir: str | os.PathLike) -> Rep
     summary = summarize(contents)
     report = Report(summary, out)
     strikes = strikes_of(contents)
-    report.files.append(_write_strike_table(strikes, out / "strikes.csv"))
-    import matplotlib
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-    try:
-        report.files += [
-            plot_trajectories(plt, contents, strikes, out / "trajectories.png"),
-            plot_hit_errors(plt, strikes, out / "hit_error.png"),
-            plot_timings(plt, contents, out / "timings.png"),
-            plot_timeline(plt, contents, out / "timeline.png"),
-        ]
-    finally:
-        plt.close("all")
-    summary["files"] = [p.name for p in report.files] + ["summary.json"]
     path = out / "summary.json"
-    path.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    _write_summary(summary, path)      # first: whatever fails below, the figures are on disk
+    report.files.append(_write_strike_table(strikes, out / "strikes.csv"))
+    try:
+        import matplotlib
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+    except ImportError as err:
+        summary["problems"].append(f"no pictures: matplotlib is not installed ({err})")
+        plt = None
+    if plt is not None:
+        pictures = [(plot_trajectories, (plt, contents, strikes, out / "trajectories.png")),
+                    (plot_hit_errors, (plt, strikes, out / "hit_error.png")),
+                    (plot_timings, (plt, contents, out / "timings.png")),
+                    (plot_timeline, (plt, contents, out / "timeline.png"))]
+        try:
+            for plot, plot_args in pictures:
+                try:
+                    report.files.append(plot(*plot_args))
+                except (ValueError, OverflowError, TypeError, KeyError, RuntimeError) as err:
+                    # a log the pictures cannot show still gets its summary; say which picture
+                    summary["problems"].append(f"{plot_args[-1].name} not drawn: {type(err).__name__}: {err}")
+                finally:
+                    plt.close("all")
+        finally:
+            plt.close("all")
+    summary["files"] = [p.name for p in report.files] + ["summary.json"]
+    _write_summary(summary, path)
     report.files.append(path)
     return report
+
+
+def _write_summary(summary: dict, path: Path) -> None:
+    write_atomic(path, lambda fh: fh.write(json.dumps(summary, indent=2, default=str) + "\n"))
+
+
+def _savefig(fig, path: Path) -> Path:
+    return write_atomic(path, lambda fh: fig.savefig(fh, dpi=90, format="png"), binary=True)
 
 
 def _write_strike_table(strikes: list[StrikeRecord], path: Path) -> Path:
     columns = ["strike", "t_start", "limb", "kind", "character", "outcome", "t_result", "error_m",
                "head_distance_m", "clip", "actor", "search_ms", "fallback"]
-    with open(path, "w", newline="", encoding="utf-8") as fh:
+    def write(fh) -> None:
         w = csv.writer(fh)
         w.writerow(columns)
         for s in strikes:
             sel, res = s.selection or {}, s.result or {}
-            w.writerow([s.strike, s.t_start, s.limb, s.start.get("kind"), s.start.get("character"),
+            w.writerow([s.strike, s.start.get("t"), s.limb, s.start.get("kind"), s.start.get("character"),
                         s.outcome, res.get("t"), res.get("error_m"), res.get("head_distance_m"),
                         sel.get("clip"), sel.get("actor"), sel.get("search_ms"), sel.get("fallback")])
+
+    write_atomic(path, write)
     return path
 
 
@@ -260,8 +294,7 @@ def plot_trajectories(plt, contents: LogContents, strikes: list[StrikeRecord], p
     extra = len(strikes) - len(shown)
     fig.suptitle("head target and hit point per strike (room frame)" + (f"; {extra} more not shown" if extra > 0 else ""))
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    return path
+    return _savefig(fig, path)
 
 
 def plot_hit_errors(plt, strikes: list[StrikeRecord], path: Path) -> Path:
@@ -281,8 +314,7 @@ def plot_hit_errors(plt, strikes: list[StrikeRecord], path: Path) -> Path:
         ax.set_ylabel("strikes")
         ax.set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    return path
+    return _savefig(fig, path)
 
 
 def plot_timings(plt, contents: LogContents, path: Path) -> Path:
@@ -306,8 +338,7 @@ def plot_timings(plt, contents: LogContents, path: Path) -> Path:
         ax.set_title(title)
         ax.set_xlabel("ms")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    return path
+    return _savefig(fig, path)
 
 
 TIMELINE_ROWS = ("command", "character", "strike_start", "selection", "hit", "miss",
@@ -360,8 +391,7 @@ def plot_timeline(plt, contents: LogContents, path: Path) -> Path:
     ax.set_title("events (grey: tracking lost)" if events else "no events in this log")
     ax.grid(axis="x", alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    return path
+    return _savefig(fig, path)
 
 
 def format_summary(summary: dict) -> str:

@@ -232,13 +232,17 @@ class Session:
         if not data.exists:
             raise SessionError(f"no motion-capture data at {data.path} ({data.rule}); run `vrfighter data fetch`")
         cache = Path(o.cache) if o.cache else default_cache_path(data.path)
+        hint = ("; fill it with `vrfighter data fetch`, or point --data at a folder of BVH/ASF-AMC takes")
         try:
-            self.db = open_database(data.path, cache, write_errors="warn")
+            from vrfighter.runtime.data.progress import BuildProgress
+            with BuildProgress("run") as progress:   # a cold build takes seconds: never a silent wait
+                self.db = open_database(data.path, cache, write_errors="warn", progress=progress)
         except Exception as err:   # noqa: BLE001 - any failure to build is a start-up error
-            raise SessionError(f"motion database of {data.path}: {err}") from None
+            more = hint if "no strike clips" in str(err) else ""
+            raise SessionError(f"motion database of {data.path}: {err}{more}") from None
         self.startup.mark("database")
         if not self.db.clips:
-            raise SessionError(f"no strike clips in {data.path}")
+            raise SessionError(f"no strike clips in {data.path}{hint}")
         self.retriever = Retriever(self.db, self.characters)
         self.guard = guard_loop(self.db)
         self.data_path = data.path
@@ -282,6 +286,12 @@ class Session:
             raise SessionError(f"tracker: cannot listen on UDP port {port}: {err}") from None
         self.receiver.start()
         self._threads.append(self.receiver)
+        group = None if o.sim else tc.multicast_group
+        self.listening = (f"UDP port {self.receiver.port} on {tc.interface or 'all interfaces (0.0.0.0)'}"
+                          + (f", multicast group {group}" if group else ""))
+        if o.console:
+            import sys
+            print(f"tracker: listening on {self.listening}", file=sys.stderr, flush=True)
         self.controller = None
         if o.sim:
             self._start_sim(self.receiver.port)
@@ -416,6 +426,9 @@ class Session:
                 renderer.release()
             if window is not None:
                 window.close()
+            import sys
+            failure = sys.exc_info()[1]   # the end record says why the session stopped
+            slog.end(self.stop_reason or (f"error: {type(failure).__name__}: {failure}" if failure else "stopped"))
             slog.close()
             gc.unfreeze()
         return result

@@ -12,7 +12,10 @@ started):
   frame, metres, radians; optional timings ``frame_ms``, ``behaviour_ms``, ``adapt_ms``...);
 - **events**, :data:`EVENTS`: ``command``, ``selection``, ``strike_start``, ``hit``, ``miss``
   (both with ``limb``, ``error_m``, ``head_distance_m``), ``tracking_lost``,
-  ``tracking_reacquired``, ``character``.
+  ``tracking_reacquired``, ``character``;
+- the **end** record, last line: ``{"event": "end", "t", "reason"}``, why the session stopped
+  (``duration``, ``quit``, ``Ctrl-C``, ``SIGTERM``, ``window closed``, ``error: ...``); a log
+  without it was cut short (the process was killed).
 
 Durability: the file is line-buffered (each row reaches the kernel when it is written, so a
 ``kill -9`` of the rig loses nothing already logged), and a sync thread ``fsync``s it every
@@ -44,11 +47,15 @@ log = logging.getLogger("vrfighter.sessionlog")
 FORMAT = "vrfighter-session"
 LOG_VERSION = 1
 EVENTS = ("command", "selection", "strike_start", "hit", "miss", "tracking_lost",
-          "tracking_reacquired", "character")
+          "tracking_reacquired", "character", "end")
 """The event names a session log carries besides ``header`` and ``frame``."""
 ROW_KINDS = ("header", "frame") + EVENTS
 DEFAULT_SYNC_INTERVAL_S = 0.5
 DIGITS = 6   # decimals kept for positions and times (micrometres, microseconds)
+MAX_ABS_VALUE = 1e12
+"""A number in a row beyond this (metres, seconds, milliseconds) is absurd: read as null."""
+MAX_TIME_S = 1e7
+"""A row's ``t`` outside ``[-1, MAX_TIME_S]`` (about four months) is absurd: the row is dropped."""
 
 
 class SessionLogError(ValueError):
@@ -244,6 +251,13 @@ class SessionLog:
             except OSError as err:
                 self._error(err)
 
+    def end(self, reason: str, **fields: Any) -> None:
+        """Write the end record (why the session stopped); once, before :meth:`close`."""
+        if self._closed or getattr(self, "_ended", False):
+            return
+        self._ended = True
+        self.event("end", reason=str(reason), **fields)
+
     def close(self) -> None:
         """Stop the sync thread, sync, close (idempotent)."""
         if self._closed:
@@ -327,13 +341,28 @@ class LogContents:
         return max((float(r["t"]) for r in self.rows if isinstance(r.get("t"), (int, float))), default=0.0)
 
 
+def _sane(value: Any, odd: list) -> Any:
+    """``value`` with numbers beyond :data:`MAX_ABS_VALUE` replaced by None (counted in ``odd``)."""
+    if isinstance(value, float) or (isinstance(value, int) and not isinstance(value, bool)):
+        if abs(value) > MAX_ABS_VALUE:
+            odd.append(1)
+            return None
+        return value
+    if isinstance(value, dict):
+        return {k: _sane(v, odd) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_sane(v, odd) for v in value]
+    return value
+
+
 def read_log(path: str | os.PathLike, strict: bool = False) -> LogContents:
     """Read a session log.
 
     A last line without its newline that does not parse (the writer was killed mid-row) is
     dropped and named in ``problems``. Other bad lines (not JSON, not an object, no ``event`` or
-    no numeric ``t``) are dropped and named too, or raise :class:`SessionLogError` with
-    ``strict``. An unreadable file, or one whose first row is not a header, raises
+    no numeric ``t``, a non-finite or absurd ``t``) are dropped and named too, or raise
+    :class:`SessionLogError` with ``strict``; non-finite (``NaN``, ``Infinity``) or absurd values
+    elsewhere in a row are read as null, and noted. An unreadable file, or one whose first row is not a header, raises
     :class:`SessionLogError`.
     """
     file = str(path)
@@ -352,8 +381,9 @@ def read_log(path: str | os.PathLike, strict: bool = False) -> LogContents:
         if not line.strip():
             continue
         problem = None
+        odd: list[int] = []
         try:
-            row = json.loads(line)
+            row = json.loads(line, parse_constant=lambda name: odd.append(1))   # NaN, Infinity -> None
         except json.JSONDecodeError as err:
             row = None
             if last and not ends_with_newline:
@@ -367,7 +397,14 @@ def read_log(path: str | os.PathLike, strict: bool = False) -> LogContents:
             elif not isinstance(row.get("event"), str):
                 problem = "no \"event\" field"
             elif not isinstance(row.get("t"), (int, float)) or isinstance(row.get("t"), bool):
-                problem = "no numeric \"t\" field"
+                problem = "no numeric \"t\" field" + (" (not finite)" if odd and row.get("t") is None else "")
+            elif not -1.0 <= row["t"] <= MAX_TIME_S:
+                problem = f"absurd time t={row['t']!r}"
+            else:
+                row = _sane(row, odd)
+                if odd and row.get("event") != "header":
+                    contents.problems.append(f"{file}:{number}: {len(odd)} non-finite or absurd value(s) "
+                                             "read as null")
         if problem is not None:
             if strict:
                 raise SessionLogError(problem, file, number)

@@ -76,57 +76,39 @@ def _common(parser) -> None:
 
 
 def _error(message: str) -> int:
-    print(f"vrfighter db: error: {message}", file=sys.stderr)
+    print(f"error: {message}", file=sys.stderr)
     return 2
 
 
-class _Bar:
-    """A tqdm bar fed by the database's ``progress(done, total, what)`` callback."""
-
-    def __init__(self, enabled: bool | None):
-        self.enabled = enabled
-        self.bar = None
-
-    def __call__(self, done: int, total: int, what: str) -> None:
-        if self.bar is None:
-            from tqdm import tqdm
-
-            disable = None if self.enabled is None else not self.enabled
-            self.bar = tqdm(total=total, unit="take", desc="db", file=sys.stderr, disable=disable,
-                            dynamic_ncols=True, leave=False)
-        self.bar.set_postfix_str(Path(what).name, refresh=False)
-        self.bar.update(done - self.bar.n)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
 def _open(args, cache_path: Path | None, *, rebuild: bool = False, k: int | None = None,
-          progress: bool | None = None, write_errors: str = "warn"):
+          progress: bool | None = None, write_errors: str = "warn", must_exist: bool = False):
     """Resolve the data directory and open the database through the cache; returns ``(Database,
-    cache path)``. Raises DataDirError, DatabaseError, OSError."""
+    cache path)``. Raises DataDirError, DatabaseError, CacheError (a ``cache_path`` that is not a
+    vrfighter cache is refused untouched; with ``must_exist`` a missing one too), OSError.
+    ``progress``: True a bar, False nothing, None a bar on a terminal, a status line otherwise."""
     from vrfighter.motion.dbcache import CacheWarning, open_database
     from vrfighter.runtime.data.cache import default_cache_path
     from vrfighter.runtime.data.datadir import DataDirError, resolve_data_dir
+    from vrfighter.runtime.data.progress import BuildProgress
 
     data = resolve_data_dir(getattr(args, "data", None))
     if not data.exists:
         raise DataDirError(f"no data directory: {data.describe()}")
     path = Path(cache_path) if cache_path else default_cache_path(data.path)
-    bar = _Bar(progress)
+    bar = BuildProgress("db", enabled=progress)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", CacheWarning)
         try:
             db = open_database(data.path, path, annotation_dir=args.annotations, progress=bar,
-                               rebuild=rebuild, k=k, write_errors=write_errors)
+                               rebuild=rebuild, k=k, write_errors=write_errors,
+                               must_exist=must_exist and cache_path is not None)
         finally:
             bar.close()
     for w in caught:
         if issubclass(w.category, CacheWarning):
             print(f"vrfighter db: warning: {w.message}", file=sys.stderr)
         else:
-            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+            print(f"vrfighter db: warning: {w.message}", file=sys.stderr)
     return db, path
 
 
@@ -142,8 +124,9 @@ def summary(db) -> dict:
 def _errors() -> tuple[type[BaseException], ...]:
     """The exceptions that are bad input here (imported when a handler runs)."""
     from vrfighter.motion.database import DatabaseError
+    from vrfighter.motion.dbcache import CacheError
     from vrfighter.runtime.data.datadir import DataDirError
-    return DataDirError, DatabaseError, OSError, ValueError
+    return DataDirError, DatabaseError, CacheError, OSError, ValueError
 
 
 def run_build(args) -> int:
@@ -152,7 +135,7 @@ def run_build(args) -> int:
 
     try:
         db, path = _open(args, args.out, rebuild=args.rebuild, k=args.clusters,
-                         progress=not (args.no_progress or args.json), write_errors="raise")
+                         progress=False if (args.no_progress or args.json) else None, write_errors="raise")
     except _errors() as err:
         return _error(str(err))
     if args.json:
@@ -174,7 +157,7 @@ def run_build(args) -> int:
 def run_info(args) -> int:
     """``vrfighter db info``."""
     try:
-        db, path = _open(args, args.db)
+        db, path = _open(args, args.db, must_exist=True)
     except _errors() as err:
         return _error(str(err))
     info = db.info()
@@ -206,7 +189,7 @@ def run_report(args) -> int:
     from vrfighter.runtime.app.dbreport import write_report
 
     try:
-        db, _ = _open(args, args.db)
+        db, _ = _open(args, args.db, must_exist=True)
         files = write_report(db, Path(args.out))
     except _errors() as err:
         return _error(str(err))

@@ -83,17 +83,19 @@ def _open(args):
     from vrfighter.motion.dbcache import CacheWarning, open_database
     from vrfighter.runtime.data.cache import default_cache_path
     from vrfighter.runtime.data.datadir import DataDirError, resolve_data_dir
+    from vrfighter.runtime.data.progress import BuildProgress
 
     data = resolve_data_dir(getattr(args, "data", None))
     if not data.exists:
         raise DataDirError(f"no data directory: {data.describe()}")
     path = Path(args.db) if args.db else default_cache_path(data.path)
-    with warnings.catch_warnings(record=True) as caught:
+    with warnings.catch_warnings(record=True) as caught, BuildProgress("db query") as progress:
         warnings.simplefilter("always", CacheWarning)
-        db = open_database(data.path, path, annotation_dir=args.annotations, write_errors="warn")
+        # an explicit --db is read, never built in a new file nor over a file that is not a cache
+        db = open_database(data.path, path, annotation_dir=args.annotations, write_errors="warn",
+                           progress=progress, must_exist=args.db is not None)
     for w in caught:
-        if issubclass(w.category, CacheWarning):
-            print(f"vrfighter db query: warning: {w.message}", file=sys.stderr)
+        print(f"vrfighter db query: warning: {w.message}", file=sys.stderr)
     return db, data.path
 
 
@@ -130,6 +132,7 @@ def run_query(args) -> int:
     from vrfighter.calibration.library import CHARACTERS_FILE
     from vrfighter.motion.characters import CharacterError, find_character, load_characters
     from vrfighter.motion.database import DatabaseError
+    from vrfighter.motion.dbcache import CacheError
     from vrfighter.motion.errors import BodyMapError, MotionFormatError
     from vrfighter.motion.retrieval import Request, RequestError, Retriever
     from vrfighter.runtime.data.datadir import DataDirError
@@ -151,8 +154,8 @@ def run_query(args) -> int:
         retriever = Retriever(db, library)
         search = retriever.exhaustive if args.exhaustive else retriever.search
         selection = search(pose, character, request, frame=frame)
-    except (RequestError, CharacterError, DataDirError, DatabaseError, MotionFormatError, BodyMapError,
-            OSError, ValueError) as err:
+    except (RequestError, CharacterError, DataDirError, DatabaseError, CacheError, MotionFormatError,
+            BodyMapError, OSError, ValueError) as err:
         return _error(str(err))
     if args.json:
         out = selection.to_json()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import sys
+import warnings
 from pathlib import Path
 
 from . import args as A
@@ -44,7 +45,10 @@ def run(args) -> int:
     from vrfighter.motion.adaptation import Adapter, unpack
     from vrfighter.motion.bvh import write_bvh
     from vrfighter.motion.characters import CharacterError, find_character, load_characters
-    from vrfighter.motion.dbcache import open_database
+    from vrfighter.motion.dbcache import CacheError, open_database
+    from vrfighter.motion.database import DatabaseError
+    from vrfighter.runtime.data.cache import default_cache_path
+    from vrfighter.runtime.data.progress import BuildProgress
     from vrfighter.motion.mirep import decode
     from vrfighter.motion.retrieval import Request, RequestError, Retriever, guard_pose
 
@@ -55,11 +59,18 @@ def run(args) -> int:
         chars = load_characters(args.characters_file or CHARACTERS_FILE)
         character = find_character(chars, args.character)
         request = Request.make(args.limb, args.target)
-    except (DataDirError, CharacterError, RequestError, KeyError, ValueError) as err:
+        if not data.exists:
+            raise DataDirError(f"no data directory: {data.describe()}")
+        # the same cache as `db build` / `run` by default; a --cache that is not a cache is refused untouched
+        cache = Path(args.cache) if args.cache else default_cache_path(data.path)
+        with warnings.catch_warnings(record=True) as caught, BuildProgress("motion strike") as progress:
+            warnings.simplefilter("always")
+            db = open_database(data.path, cache, progress=progress, write_errors="warn")
+        for w in caught:
+            print(f"warning: {w.message}", file=sys.stderr)
+    except (DataDirError, CharacterError, RequestError, DatabaseError, CacheError, KeyError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    cache = Path(args.cache) if args.cache else None
-    db = open_database(data.path, cache)
     retriever = Retriever(db, chars)
     adapter = Adapter(character, guard_pose(db))
     dt = 1.0 / args.fps
