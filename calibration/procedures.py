@@ -72,6 +72,8 @@ def _load_toml(path) -> dict:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as err:
         raise CalibrationError(f"{path}: not valid TOML: {err}") from None
+    except UnicodeDecodeError as err:
+        raise CalibrationError(f"{path}: not UTF-8 text (byte {err.start}); save it as UTF-8") from None
     except OSError as err:
         raise CalibrationError(f"{path}: {err.strerror or err}") from None
 

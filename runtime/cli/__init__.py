@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import warnings
 
 from vrfighter import __version__
 
@@ -89,6 +90,15 @@ def error_line(err: BaseException) -> str:
     return f"error: {text}"
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A library warning (a misnamed sidecar, a rebuilt cache) as one ``warning:`` line, without
+    the source line Python would print (``--debug`` keeps Python's form)."""
+    try:
+        print(f"warning: {' '.join(str(message).split())}", file=file or sys.stderr)
+    except (OSError, ValueError):
+        pass
+
+
 def debug_enabled(args=None) -> bool:
     """``--debug`` or ``VRFIGHTER_DEBUG=1``."""
     return bool(getattr(args, "debug", False)) or os.environ.get("VRFIGHTER_DEBUG", "") not in ("", "0")
@@ -103,6 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     exit 1, the traceback only with ``--debug`` or ``VRFIGHTER_DEBUG=1``."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    shown = warnings.showwarning
+    if not debug_enabled(args):
+        warnings.showwarning = _show_warning
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
@@ -122,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
               + ("" if debug else " (run with --debug or VRFIGHTER_DEBUG=1 for the traceback; please report it)"),
               file=sys.stderr)
         return 1
+    finally:
+        warnings.showwarning = shown
 
 
 if __name__ == "__main__":

@@ -21,7 +21,8 @@ def register(sub) -> None:
     parser = sub.add_parser("devices", help="emitters, HID keypads and serial ports found, and the "
                                             "rig-file fields that would use them")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--rig", metavar="FILE", help="also check the devices this rig file configures")
+    parser.add_argument("--rig", metavar="FILE", help="also check the devices this rig file (or shipped rig: "
+                                                      "wall, laptop, cave, ...) configures")
     parser.set_defaults(func=run)
 
 
@@ -36,14 +37,24 @@ def _toml_line(fragment: Mapping) -> str:
 
 
 def read_rig(path: str) -> Mapping:
-    """The rig file at ``path`` parsed as TOML; :class:`ValueError` naming the file on errors."""
+    """The rig file at ``path`` (or the shipped rig of that name), validated, as its TOML
+    mapping; :class:`ValueError` naming the file otherwise (a rig file with errors is refused, as
+    ``vrfighter run`` would)."""
     import tomllib
 
+    from vrfighter.rig.rigfile import RigFileError, load_rig, resolve_rig_path
+
     try:
-        with open(path, "rb") as f:
+        resolved = resolve_rig_path(path)
+        load_rig(resolved)
+        with open(resolved, "rb") as f:
             return tomllib.load(f)
+    except RigFileError as err:
+        raise ValueError(" ".join(str(err).split())) from None
     except OSError as err:
         raise ValueError(f"{path}: {err.strerror or err}") from None
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{path}: not UTF-8 text (byte {err.start})") from None
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"{path}: {err}") from None
 

@@ -86,10 +86,13 @@ def describe(motion, path: str, body_map_override: str | None = None) -> dict:
         "body_map": None,
         "notes": list(motion.notes),
     }
+    # a --body-map the user gave that cannot be read or used is an error (BodyMapError), not a note
+    override = load_body_map_override(body_map_override) if body_map_override else None
     try:
-        override = load_body_map_override(body_map_override) if body_map_override else None
         body_map = find_body_map(skeleton, override=override)
     except BodyMapError as err:
+        if override is not None:
+            raise BodyMapError(f"--body-map {body_map_override}: {err}", getattr(err, "missing", ())) from None
         result["body_map_error"] = str(err)
         result["body_map_missing"] = list(err.missing)
         return result

@@ -392,9 +392,26 @@ class FetchReport:
         return [r for r in self.results if r.status == "failed"]
 
     def summary(self) -> str:
-        """e.g. ``/x: 5 downloaded, 2 skipped, 1 derived, 0 failed, 0 with warnings``."""
-        return (f"{self.dest}: {self.downloaded} downloaded, {self.skipped} skipped, "
+        """e.g. ``/x: 5 downloaded, 2 skipped, 1 derived, 0 failed, 0 with warnings``; when files
+        failed, the first cause and what to do next follow (:meth:`advice`)."""
+        line = (f"{self.dest}: {self.downloaded} downloaded, {self.skipped} skipped, "
                 f"{self.derived} derived, {self.failed} failed, {self.warnings} with warnings")
+        advice = self.advice()
+        return f"{line}\n{advice}" if advice else line
+
+    def advice(self) -> str:
+        """For a run with failures: the first failure's cause (the same for most when the
+        machine is offline) and the next step; "" when nothing failed."""
+        failures = self.failures()
+        if not failures:
+            return ""
+        first = failures[0]
+        same = sum(r.reason == first.reason for r in failures)
+        also = f" ({same} of {len(failures)} failed so)" if len(failures) > 1 else ""
+        return (f"first failure: {first.path}{f' from {first.url}' if first.url else ''}: {first.reason}{also}\n"
+                "hint: offline or behind a proxy? use motion-capture files already on disk with "
+                "--data DIR (or VRFIGHTER_DATA=DIR), or fetch from a local copy of the datasets with "
+                "`vrfighter data fetch --mirror DIR|URL`")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data for ``--json``."""
