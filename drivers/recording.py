@@ -152,9 +152,12 @@ class RecordingWriter:
     ``time.monotonic()``; the first datagram's arrival becomes t = 0. Use as a context manager."""
 
     def __init__(self, path, port: int | None = None, multicast: str | None = None,
-                 started_unix: float | None = None):
+                 started_unix: float | None = None, file=None):
+        # ``file``: an open text file to write to instead of opening ``path`` (the command line
+        # gives a temporary file it renames over ``path`` at the end: geom.atomic.AtomicFile)
         self.path = Path(path)
-        self._fh = open(self.path, "w", encoding="utf-8")
+        self._fh = file if file is not None else open(self.path, "w", encoding="utf-8")
+        self._owned = file is None
         self._port, self._multicast, self._started_unix = port, multicast, started_unix
         self._t0: float | None = None
         self.count = 0
@@ -175,12 +178,16 @@ class RecordingWriter:
 
     def close(self) -> None:
         """Flush and close; a recording with no datagram still gets its header."""
-        if self._fh.closed:
+        if self._fh.closed or getattr(self, "_done", False):
             return
+        self._done = True
         if self._t0 is None:
             self._fh.write(json.dumps({"format": FORMAT, "version": VERSION, "started_unix": time.time(),
                                        "port": self._port, "multicast": self._multicast}) + "\n")
-        self._fh.close()
+        if self._owned:
+            self._fh.close()
+        else:
+            self._fh.flush()
 
     def __enter__(self):
         return self

@@ -66,6 +66,62 @@ def _umask() -> int:
     return 0o022
 
 
+class AtomicFile:
+    """A file written as a stream (a recording, a CSV filled frame by frame) that appears at
+    ``path`` whole, like :func:`write_atomic`'s: rows go to a temporary file beside ``path``;
+    :meth:`commit` (or leaving the ``with`` block normally) fsyncs it and renames it over
+    ``path``; :meth:`abort` (or an exception in the block) removes it and leaves ``path`` as it
+    was. ``file`` is the open text (UTF-8) or binary file."""
+
+    def __init__(self, path: str | os.PathLike, *, binary: bool = False, newline: str | None = "\n"):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._mode = target_mode(self.path)
+        fd, self._tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
+        self.file = os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", encoding="utf-8", newline=newline)
+        self.done = False
+
+    def commit(self) -> Path:
+        if self.done:
+            return self.path
+        self.done = True
+        try:
+            self.file.flush()
+            os.fchmod(self.file.fileno(), self._mode)
+            os.fsync(self.file.fileno())
+            self.file.close()
+            os.replace(self._tmp, self.path)
+        except BaseException:
+            self._remove()
+            raise
+        _fsync_folder(self.path.parent)
+        return self.path
+
+    def abort(self) -> None:
+        if not self.done:
+            self.done = True
+            self._remove()
+
+    def _remove(self) -> None:
+        try:
+            self.file.close()
+        except OSError:
+            pass
+        try:
+            os.unlink(self._tmp)
+        except OSError:
+            pass
+
+    def __enter__(self) -> "AtomicFile":
+        return self
+
+    def __exit__(self, kind, value, tb) -> None:
+        if kind is None:
+            self.commit()
+        else:
+            self.abort()
+
+
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     """:func:`write_atomic` of a whole text (UTF-8)."""
     return write_atomic(path, lambda fh: fh.write(text))

@@ -228,7 +228,10 @@ def test_stream_and_replay_items():
 
 
 def run_cli(argv):
-    args = cli.build_parser().parse_args(argv)
+    try:
+        args = cli.build_parser().parse_args(argv)
+    except SystemExit as stop:   # checked at the edge by argparse (runtime/cli/args.py): exit 2
+        return stop.code
     return args.func(args)
 
 

@@ -23,8 +23,6 @@ import sys
 import time
 from pathlib import Path
 
-from . import args as A
-
 
 class UsageError(Exception):
     """Bad command-line input; the message names the option."""
@@ -35,6 +33,7 @@ class UsageError(Exception):
 
 def register(sub) -> None:
     """Add ``calibrate room|glasses|screens`` to the subcommand parser ``sub``."""
+    from . import args as A  # stdlib only (the parser must stay light)
     cal = sub.add_parser("calibrate", help="measure the rig: room registration, glasses layout, screen corners",
                          description=__doc__.split("\n\n", 1)[1])
     csub = cal.add_subparsers(dest="calibrate_command", metavar="WHAT")
@@ -77,6 +76,7 @@ def register(sub) -> None:
 
 
 def _common(p) -> None:
+    from . import args as A  # stdlib only (the parser must stay light)
     p.add_argument("--rig", required=True, metavar="RIG", help="the rig file to start from (or a shipped rig's name)")
     p.add_argument("--out", metavar="FILE", help="where to write (default: the --rig file itself; required "
                    "when --rig names a shipped rig)")

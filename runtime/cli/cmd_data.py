@@ -20,11 +20,10 @@ import json
 import sys
 from pathlib import Path
 
-from . import args as A
-
 
 def register(subparsers) -> None:
     """Add ``data where``, ``data fetch`` and ``data survey`` to the top-level subcommands."""
+    from . import args as A  # stdlib only (the parser must stay light)
     parser = subparsers.add_parser(
         "data", help="find or download the motion-capture data",
         description="Find or download the motion-capture data files.")

@@ -26,13 +26,12 @@ import sys
 import warnings
 from pathlib import Path
 
-from . import args as A
-
 
 def register(sub, members=()) -> None:
     """Add ``db build``, ``db info`` and ``db report`` to the subcommand parser ``sub``, then call
     each of ``members`` (``register(db_subparsers)`` of another module, e.g. ``db query``) on the
     group's sub-parsers."""
+    from . import args as A  # stdlib only (the parser must stay light)
     parser = sub.add_parser("db", help="build and inspect the motion database of strike clips",
                             description="The motion database: strike clips of every actor, hit "
                                         "trajectories, pose clusters; cached per data directory.")
@@ -81,7 +80,8 @@ def _error(message: str) -> int:
 
 
 def _open(args, cache_path: Path | None, *, rebuild: bool = False, k: int | None = None,
-          progress: bool | None = None, write_errors: str = "warn", must_exist: bool = False):
+          progress: bool | None = None, write_errors: str = "warn", must_exist: bool = False,
+          delay: float | None = None):
     """Resolve the data directory and open the database through the cache; returns ``(Database,
     cache path)``. Raises DataDirError, DatabaseError, CacheError (a ``cache_path`` that is not a
     vrfighter cache is refused untouched; with ``must_exist`` a missing one too), OSError.
@@ -95,7 +95,7 @@ def _open(args, cache_path: Path | None, *, rebuild: bool = False, k: int | None
     if not data.exists:
         raise DataDirError(f"no data directory: {data.describe()}")
     path = Path(cache_path) if cache_path else default_cache_path(data.path)
-    bar = BuildProgress("db", enabled=progress)
+    bar = BuildProgress("db", enabled=progress) if delay is None else BuildProgress("db", enabled=progress, delay=delay)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", CacheWarning)
         try:
@@ -135,7 +135,8 @@ def run_build(args) -> int:
 
     try:
         db, path = _open(args, args.out, rebuild=args.rebuild, k=args.clusters,
-                         progress=False if (args.no_progress or args.json) else None, write_errors="raise")
+                         progress=False if (args.no_progress or args.json) else None, write_errors="raise",
+                         delay=0.0)
     except _errors() as err:
         return _error(str(err))
     if args.json:

@@ -37,16 +37,15 @@ def _toml_line(fragment: Mapping) -> str:
 
 
 def read_rig(path: str) -> Mapping:
-    """The rig file at ``path`` (or the shipped rig of that name), validated, as its TOML
-    mapping; :class:`ValueError` naming the file otherwise (a rig file with errors is refused, as
-    ``vrfighter run`` would)."""
+    """The rig file at ``path`` (or the shipped rig of that name, as every command takes) parsed
+    as TOML (a fragment with only ``[devices]`` will do); :class:`ValueError` naming the file
+    otherwise (missing, not a rig name, unreadable, not UTF-8, not TOML)."""
     import tomllib
 
-    from vrfighter.rig.rigfile import RigFileError, load_rig, resolve_rig_path
+    from vrfighter.rig.rigfile import RigFileError, resolve_rig_path
 
     try:
         resolved = resolve_rig_path(path)
-        load_rig(resolved)
         with open(resolved, "rb") as f:
             return tomllib.load(f)
     except RigFileError as err:

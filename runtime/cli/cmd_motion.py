@@ -8,8 +8,6 @@ import json
 import sys
 from pathlib import Path
 
-from . import args as A
-
 
 def register(sub, members=()) -> None:
     """Add ``motion info``, ``motion export`` and ``motion retarget`` to the subcommand parser
@@ -47,6 +45,7 @@ def register(sub, members=()) -> None:
 
 
 def _common(parser) -> None:
+    from . import args as A  # stdlib only (the parser must stay light)
     parser.add_argument("file", metavar="FILE", help="a .bvh, .amc or .asf file")
     parser.add_argument("--asf", metavar="SKELETON.asf", help="ASF skeleton of an AMC file "
                         "(default: the .asf beside it whose name prefixes the AMC's)")
@@ -227,9 +226,11 @@ def run_export(args) -> int:
         return 0
     target = Path(args.csv)
     try:
+        from vrfighter.geom.atomic import write_atomic
+
         buffer = io.StringIO()
         export_csv(motion, buffer, args.units)
-        target.write_text(buffer.getvalue(), encoding="utf-8")
+        write_atomic(target, lambda fh: fh.write(buffer.getvalue()))
     except OSError as err:
         print(f"error: cannot write {target}: {err.strerror or err}", file=sys.stderr)
         return 2

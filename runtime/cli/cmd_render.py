@@ -19,11 +19,10 @@ import json
 import sys
 from pathlib import Path
 
-from . import args as A
-
 
 def register(sub) -> None:
     """Add ``render-still`` to the subcommand parser ``sub``."""
+    from . import args as A  # stdlib only (the parser must stay light)
     from vrfighter.runtime.render.modes import DISPLAY_ONLY_MODES, MODES  # names only, no GL
 
     still_modes = [m for m in MODES if m not in DISPLAY_ONLY_MODES]
@@ -41,7 +40,7 @@ def register(sub) -> None:
                         help=f"presenter: {', '.join(still_modes)} (default: mono); quad and "
                              "frame-sequential need a display")
     parser.add_argument("--screen", metavar="NAME", help="which screen of the rig (default: the first)")
-    parser.add_argument("--size", metavar="WxH", type=A.size, help="each eye's image in pixels (default: 1280 wide "
+    parser.add_argument("--size", metavar="WxH", help="each eye's image in pixels (default: 1280 wide "
                         "at the screen's aspect; 1280x720 for the operator view)")
     parser.add_argument("--supersample", type=A.int_range(1, 8), default=2, metavar="N",
                         help="render N times larger and average down (default: 2; 1 = exact pixels)")
@@ -51,16 +50,17 @@ def register(sub) -> None:
 
 
 def _parse_size(text) -> tuple[int, int] | None:
-    if text is None or isinstance(text, tuple):  # already checked by args.size
+    """``--size`` checked by :func:`vrfighter.runtime.cli.args.size` (the message says the limit);
+    ValueError for a bad one (the handler's one error line)."""
+    from . import args as A  # stdlib only (the parser must stay light)
+    if text is None or isinstance(text, tuple):
         return text
-    w, sep, h = text.lower().partition("x")
+    import argparse
+
     try:
-        size = (int(w), int(h))
-    except ValueError:
-        size = None
-    if not sep or size is None or min(size) < 1 or max(size) > 8192:
-        raise ValueError(f"--size {text!r}: expected WIDTHxHEIGHT in pixels, e.g. 1280x720")
-    return size
+        return A.size(text)
+    except argparse.ArgumentTypeError as err:
+        raise ValueError(f"--size: {err}") from None
 
 
 def _resolve_pose_path(path: str, data_arg: str | None) -> Path:

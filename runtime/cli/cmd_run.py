@@ -25,13 +25,13 @@ import os
 import sys
 from pathlib import Path
 
-from . import args as A
 
 DEMO_DURATION_S = 20.0
 
 
 def register(sub) -> None:
     """Add ``run`` to the subcommand parser ``sub``."""
+    from . import args as A  # stdlib only (the parser must stay light)
     p = sub.add_parser("run", help="run the rig (--sim: laptop mode with the simulated tracker)")
     p.add_argument("--rig", metavar="FILE", help="rig file or shipped rig name (default: laptop with --sim, else wall)")
     p.add_argument("--sim", action="store_true", help="laptop mode: the simulated tracker over UDP loopback")

@@ -18,7 +18,6 @@ import threading
 import time
 from contextlib import ExitStack
 
-from . import args as A
 
 DEFAULT_DATA_PORT = 5000
 """DTrack's usual data port: :data:`vrfighter.sim.sender.DEFAULT_DATA_PORT` (a test checks they agree;
@@ -31,6 +30,7 @@ MAX_RATE_HZ = 300.0
 
 def register(sub) -> None:
     """Add ``sim-tracker`` to the subcommand parser ``sub``."""
+    from . import args as A  # stdlib only (the parser must stay light)
     p = sub.add_parser("sim-tracker", help="simulated ART DTrack controller: glasses over UDP, "
                                            "remote commands over TCP",
                        description=__doc__.split("\n\n", 1)[1],
@@ -181,7 +181,10 @@ class TruthWriter:
 
         self.columns = ("fr",) + HEAD_CSV_COLUMNS + ("target_x_m", "target_y_m", "target_z_m", "sent")
         self._tracker = tracker
-        self._fh = open(path, "w", newline="", encoding="utf-8")
+        from vrfighter.geom.atomic import AtomicFile
+
+        self._atomic = AtomicFile(path)   # renamed over `path` at close: whole or not at all
+        self._fh = self._atomic.file
         self._csv = csv.writer(self._fh, lineterminator="\n")
         self._fh.write("# vrfighter sim-tracker ground truth: room frame, metres, seconds; "
                        "quaternion body-to-room, scalar first\n")
@@ -199,7 +202,7 @@ class TruthWriter:
                             *(f"{v:.6f}" for v in target), int(sim.send)])
 
     def close(self) -> None:
-        self._fh.close()
+        self._atomic.commit()
 
 
 def summary_line(stats, mode: str) -> str:

@@ -11,10 +11,9 @@ import sys
 import warnings
 from pathlib import Path
 
-from . import args as A
-
 
 def _options(parser) -> None:
+    from . import args as A  # stdlib only (the parser must stay light)
     parser.add_argument("--character", required=True, metavar="NAME", help="a character of the library")
     parser.add_argument("--characters-file", metavar="TOML", help="character library (default: the shipped one)")
     parser.add_argument("--limb", required=True, help="left_hand, right_hand, left_foot or right_foot")

@@ -25,11 +25,10 @@ import json
 import sys
 from pathlib import Path
 
-from . import args as A
-
 
 def register(sub) -> None:
     """Add ``strikes`` to the top-level subcommand parser ``sub``."""
+    from . import args as A  # stdlib only (the parser must stay light)
     parser = sub.add_parser(
         "strikes", help="detect the punches and kicks of a take (and write an annotation sidecar)",
         description="Detect the punches and kicks of one take and print them with their hit times; "

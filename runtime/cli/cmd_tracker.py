@@ -22,7 +22,6 @@ import json
 import sys
 import time
 
-from . import args as A
 
 DEFAULT_PORT = 5000
 """DTrack's usual data port: :data:`vrfighter.drivers.receiver.DEFAULT_PORT` (a test checks they
@@ -69,6 +68,7 @@ def _positive_float(text: str) -> float:
 
 
 def _common(parser) -> None:
+    from . import args as A  # stdlib only (the parser must stay light)
     parser.add_argument("--port", type=A.port, default=DEFAULT_PORT,
                         help=f"UDP port DTrack sends to (default {DEFAULT_PORT})")
     parser.add_argument("--multicast", metavar="GROUP", help="join this multicast group (224.0.0.0/4)")
@@ -157,11 +157,14 @@ def run_listen(args) -> int:
 def run_record(args) -> int:
     """Record until ``--count`` datagrams, ``--duration`` seconds, ``--timeout`` or Ctrl-C."""
     from vrfighter.drivers.recording import RecordingWriter
+    from vrfighter.geom.atomic import AtomicFile
 
     try:
-        writer = RecordingWriter(args.out, port=args.port, multicast=args.multicast)
+        # rows go to a temporary file renamed over --out at the end: an existing file is replaced whole
+        target = AtomicFile(args.out)
+        writer = RecordingWriter(args.out, port=args.port, multicast=args.multicast, file=target.file)
     except OSError as err:
-        print(f"error: tracker record: cannot write {args.out}: {err}", file=sys.stderr)
+        print(f"error: cannot write the recording ({args.out}: {err.strerror or err})", file=sys.stderr)
         return 2
     limit = args.count
 
@@ -172,7 +175,7 @@ def run_record(args) -> int:
     try:
         receiver = _open(args, on_datagram=store)
     except (OSError, ValueError) as err:
-        writer.close()
+        target.abort()
         print(f"error: tracker record on port {args.port}: {err}", file=sys.stderr)
         return 2
     code = 0
@@ -195,5 +198,6 @@ def run_record(args) -> int:
             print(_summary(receiver), file=sys.stderr)
     finally:
         writer.close()
+        target.commit()
     print(f"tracker: wrote {writer.count} datagrams to {args.out}", file=sys.stderr)
     return code

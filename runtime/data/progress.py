@@ -2,9 +2,9 @@
 
 :class:`BuildProgress` is a ``progress(done, total, what)`` callback
 (:data:`vrfighter.motion.database.Progress`): on a terminal a tqdm bar; when stderr is not a
-terminal (a log, a pipe, CI) one status line when the build starts and one when it ends, so a
-wait is never silent. Nothing is printed when the database is loaded from its cache (the
-callback is then not called).
+terminal (a log, a pipe, CI) one status line once the build has taken :data:`DELAY_S` and one
+when it ends, so a wait is never silent. A quick step (the database loaded from its cache, which
+still reports its takes) prints nothing.
 """
 
 from __future__ import annotations
@@ -13,14 +13,20 @@ import sys
 import time
 from pathlib import Path
 
+DELAY_S = 0.5
+"""A step quicker than this shows nothing (neither bar nor status line)."""
+
 
 class BuildProgress:
     """``progress(done, total, what)`` reporter; call :meth:`close` at the end (or use ``with``).
 
     ``enabled``: True/False force the bar on/off, None: a bar on a terminal, status lines otherwise.
-    ``label``: the prefix (``db``, ``run``, ...). ``stream``: default ``sys.stderr``."""
+    ``label``: the prefix (``db``, ``run``, ...). ``stream``: default ``sys.stderr``. ``delay``:
+    seconds before anything shows (0: at once, for an explicit build)."""
 
-    def __init__(self, label: str = "db", enabled: bool | None = None, stream=None, unit: str = "take"):
+    def __init__(self, label: str = "db", enabled: bool | None = None, stream=None, unit: str = "take",
+                 delay: float = DELAY_S):
+        self.delay = delay
         self.label = label
         self.enabled = enabled
         self.stream = stream if stream is not None else sys.stderr
@@ -29,6 +35,7 @@ class BuildProgress:
         self.started: float | None = None
         self.total = 0
         self.done = 0
+        self.announced = False
 
     def _terminal(self) -> bool:
         if self.enabled is not None:
@@ -39,30 +46,33 @@ class BuildProgress:
             return False
 
     def __call__(self, done: int, total: int, what: str) -> None:
+        now = time.monotonic()
         if self.started is None:
-            self.started = time.monotonic()
+            self.started = now
             self.total = total
             if self._terminal():
                 from tqdm import tqdm
 
                 self.bar = tqdm(total=total, unit=self.unit, desc=self.label, file=self.stream,
-                                dynamic_ncols=True, leave=False)
-            elif self.enabled is None:
-                print(f"{self.label}: building the motion database ({total} {self.unit}s to read; "
-                      "cached for the next start)...", file=self.stream, flush=True)
-        self.done = done
+                                dynamic_ncols=True, leave=False, delay=self.delay if self.enabled is None else 0)
+        self.done, self.total = done, total
         if self.bar is not None:
             self.bar.set_postfix_str(Path(str(what)).name, refresh=False)
             self.bar.update(done - self.bar.n)
+        elif self.enabled is None and not self.announced and now - self.started >= self.delay and done < total:
+            self.announced = True
+            print(f"{self.label}: building the motion database ({done}/{total} {self.unit}s read; "
+                  "cached for the next start)...", file=self.stream, flush=True)
 
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
             self.bar = None
-        elif self.started is not None and self.enabled is None:
+        elif self.announced:
             print(f"{self.label}: database built ({self.done}/{self.total} {self.unit}s) in "
                   f"{time.monotonic() - self.started:.1f} s", file=self.stream, flush=True)
         self.started = None
+        self.announced = False
 
     def __enter__(self):
         return self

@@ -263,6 +263,7 @@ def save_png(image: np.ndarray, path: str | Path) -> Path:
     """Write an ``(H, W, 3)`` uint8 image as PNG (Pillow); returns the path."""
     from PIL import Image
 
-    path = Path(path)
-    Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8), "RGB").save(path, format="PNG")
-    return path
+    from vrfighter.geom.atomic import write_atomic
+
+    picture = Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8), "RGB")
+    return write_atomic(path, lambda fh: picture.save(fh, format="PNG"), binary=True)
