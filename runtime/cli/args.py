@@ -96,6 +96,14 @@ positive_int = int_range(1)
 non_negative_int = int_range(0)
 
 
+def host(text: str) -> str:
+    """A host name or IP address as text (ASCII, no spaces, at most 253 characters); whether it
+    resolves is for the socket to say (an OSError, exit 2)."""
+    if not text or len(text) > 253 or not text.isascii() or not text.isprintable() or " " in text:
+        raise argparse.ArgumentTypeError(f"expected a host name or IP address, got {text[:60]!r}")
+    return text
+
+
 def size(text: str) -> tuple[int, int]:
     """``WIDTHxHEIGHT`` in pixels, each 1..:data:`MAX_PIXELS`."""
     w, sep, h = text.lower().partition("x")

@@ -36,18 +36,18 @@ def register(sub) -> None:
                        description=__doc__.split("\n\n", 1)[1],
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     net = p.add_argument_group("network")
-    net.add_argument("--host", default="127.0.0.1", help="destination host of the datagrams")
+    net.add_argument("--host", default="127.0.0.1", type=A.host, help="destination host of the datagrams")
     net.add_argument("--port", type=A.port, default=DEFAULT_DATA_PORT, help="destination UDP port")
-    net.add_argument("--multicast", metavar="GROUP", help="send to this multicast group "
+    net.add_argument("--multicast", metavar="GROUP", type=A.host, help="send to this multicast group "
                      "(e.g. 224.0.1.0) instead of --host")
     net.add_argument("--ttl", type=A.int_range(0, 255), default=1, help="multicast TTL")
-    net.add_argument("--interface", metavar="ADDR", help="local IPv4 address to send multicast from")
+    net.add_argument("--interface", metavar="ADDR", type=A.host, help="local IPv4 address to send multicast from")
     net.add_argument("--source-port", type=A.port, default=0, metavar="PORT",
                      help="UDP port to send from (a real controller uses 50107); 0 = any")
     net.add_argument("--rate", type=A.positive, default=60.0, help=f"frame rate in Hz (1..{MAX_RATE_HZ:g})")
     net.add_argument("--command-port", default=str(DEFAULT_COMMAND_PORT), metavar="PORT",
                      help="TCP port of the remote-command server; 0 = any free port, 'off' = none")
-    net.add_argument("--bind", metavar="ADDR", help="address the command server listens on "
+    net.add_argument("--bind", metavar="ADDR", type=A.host, help="address the command server listens on "
                      "(default: 127.0.0.1 when sending to this host, else 0.0.0.0)")
     net.add_argument("--wait-start", action="store_true",
                      help="send nothing until a client sends 'dtrack2 tracking start'")
@@ -60,7 +60,7 @@ def register(sub) -> None:
                       help="head motion model, or a head-pose CSV file (time_s,x_m,y_m,z_m,qw,qx,qy,qz)")
     user.add_argument("--layout", metavar="TOML", help="marker layout: a TOML file with "
                       "markers_mm = [[x, y, z], ...] (top level or in [glasses]), mm, glasses frame")
-    user.add_argument("--body-id", type=A.non_negative_int, default=None, help="6d body id of the glasses (default 0)")
+    user.add_argument("--body-id", type=A.int_range(0, 9999), default=None, help="6d body id of the glasses (default 0)")
     user.add_argument("--calibration", choices=("powerwall", "normal"), default="powerwall",
                       help="room calibration the controller reports in (powerwall = Y up = room axes)")
     user.add_argument("--noise-mm", type=A.non_negative, default=0.5, help="marker noise, standard deviation "

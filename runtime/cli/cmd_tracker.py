@@ -54,33 +54,31 @@ def register(subparsers) -> None:
 
 
 def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
-    return value
+    from . import args as A
+
+    return A.positive_int(text)
 
 
 def _positive_float(text: str) -> float:
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
+    from . import args as A
+
+    return A.positive(text)   # finite too: --timeout 1e400 would wait forever
 
 
 def _common(parser) -> None:
     from . import args as A  # stdlib only (the parser must stay light)
     parser.add_argument("--port", type=A.port, default=DEFAULT_PORT,
                         help=f"UDP port DTrack sends to (default {DEFAULT_PORT})")
-    parser.add_argument("--multicast", metavar="GROUP", help="join this multicast group (224.0.0.0/4)")
-    parser.add_argument("--interface", metavar="IP",
+    parser.add_argument("--multicast", metavar="GROUP", type=A.host, help="join this multicast group (224.0.0.0/4)")
+    parser.add_argument("--interface", metavar="IP", type=A.host,
                         help="local interface address: the multicast membership's, or the unicast bind address")
-    parser.add_argument("--allow", metavar="IP", nargs="+", action="extend",
+    parser.add_argument("--allow", metavar="IP", nargs="+", action="extend", type=A.host,
                         help="accept datagrams only from these addresses (others are counted and dropped)")
     parser.add_argument("--timeout", type=_positive_float, metavar="S",
                         help="give up (exit 1) after S seconds without a datagram")
     parser.add_argument("--lost-after", type=_positive_float, default=0.5, metavar="S",
                         help="report tracking lost after S seconds of silence (default 0.5)")
-    parser.add_argument("--firewall", metavar="HOST",
+    parser.add_argument("--firewall", metavar="HOST", type=A.host,
                         help="send the stateful-firewall datagram to HOST:50107 (the controller)")
 
 
