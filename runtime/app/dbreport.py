@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vrfighter.geom.atomic import write_atomic
 from vrfighter.motion.clustering import POSE_POINTS, cloud
 from vrfighter.motion.database import Database
 from vrfighter.motion.strikes import KINDS
@@ -100,7 +101,7 @@ def plot_actor(db: Database, actor_index: int, path: Path) -> Path:
     fig.suptitle(f"{actor.name}: {len(clips)} clips, height {height:.2f} m, leg {actor.morphology.leg:.3f} m "
                  f"- hit-point trajectories (dots: hit frame)")
     fig.subplots_adjust(left=0.06, right=0.98, bottom=0.17, top=0.86, wspace=0.18)
-    fig.savefig(path, dpi=90)
+    write_atomic(path, lambda fh: fig.savefig(fh, dpi=90, format="png"), binary=True)
     plt.close(fig)
     return path
 
@@ -151,7 +152,7 @@ def plot_contact_sheet(db: Database, clips, path: Path, page: int, pages: int) -
     ax.set_aspect("equal")
     fig.suptitle(f"hit poses, page {page}/{pages}: each seen from the side of its strike, hitting limb "
                  "in colour", fontsize=10)
-    fig.savefig(path, dpi=80)
+    write_atomic(path, lambda fh: fig.savefig(fh, dpi=80, format="png"), binary=True)
     plt.close(fig)
     return path
 
