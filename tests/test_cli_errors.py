@@ -259,3 +259,34 @@ def test_the_installed_command_keeps_the_contract(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "vrfighter", "tracker", "listen", "--port", "70000"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and "0-65535" in proc.stderr
+
+
+# ------------------------------------------------------------------------- progress
+
+def test_a_long_build_shows_a_status_line_when_not_on_a_terminal():
+    """Issue 17: `run`, `db query`, `motion strike` showed nothing during a cold build; the
+    callback they now pass prints a start and an end line on a non-terminal (a bar on one)."""
+    import io
+    import time
+
+    from vrfighter.runtime.data.progress import BuildProgress
+
+    stream = io.StringIO()
+    with BuildProgress("db query", stream=stream, delay=0.01) as progress:
+        time.sleep(0.2)           # no callback yet: the first take is long
+        progress(1, 3, "b.bvh")
+        progress(3, 3, "c.bvh")
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 2 and lines[0].startswith("db query: building the motion database (reading")
+    assert lines[1].startswith("db query: database ready (3/3 takes)")
+    quiet = io.StringIO()
+    with BuildProgress("run", stream=quiet) as progress:   # a cache load: quick, nothing shown
+        progress(3, 3, "c.bvh")
+    assert quiet.getvalue() == ""
+
+
+def test_motion_strike_on_a_cold_cache_says_it_is_building(capsys, tmp_path, data_dir, monkeypatch):
+    monkeypatch.setattr("vrfighter.runtime.data.progress.DELAY_S", 0.0)   # however fast this machine is
+    code, _, err = run(capsys, "--data", data_dir, "motion", "strike", "--character", "man", "--limb", "right_foot",
+                       "--target", "0", "1.0", "0.8", "--cache", tmp_path / "c.npz")
+    assert code == 0 and "building the motion database" in err and (tmp_path / "c.npz").exists()

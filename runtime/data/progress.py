@@ -10,6 +10,7 @@ still reports its takes) prints nothing.
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -25,8 +26,8 @@ class BuildProgress:
     seconds before anything shows (0: at once, for an explicit build)."""
 
     def __init__(self, label: str = "db", enabled: bool | None = None, stream=None, unit: str = "take",
-                 delay: float = DELAY_S):
-        self.delay = delay
+                 delay: float | None = None):
+        self.delay = DELAY_S if delay is None else delay
         self.label = label
         self.enabled = enabled
         self.stream = stream if stream is not None else sys.stderr
@@ -36,6 +37,15 @@ class BuildProgress:
         self.total = 0
         self.done = 0
         self.announced = False
+        self._timer: threading.Timer | None = None
+        self._lock = threading.Lock()
+        self._created = time.monotonic()
+        if enabled is None:
+            # the first callback comes only when a take is done: the status line comes from a
+            # timer started now, so a long first take (or the loading) is not a silent wait
+            self._timer = threading.Timer(self.delay, self._announce)
+            self._timer.daemon = True
+            self._timer.start()
 
     def _terminal(self) -> bool:
         if self.enabled is not None:
@@ -59,20 +69,29 @@ class BuildProgress:
         if self.bar is not None:
             self.bar.set_postfix_str(Path(str(what)).name, refresh=False)
             self.bar.update(done - self.bar.n)
-        elif self.enabled is None and not self.announced and now - self.started >= self.delay and done < total:
+
+    def _announce(self) -> None:
+        with self._lock:
+            if self.announced or self._timer is None or self.bar is not None:
+                return
             self.announced = True
-            print(f"{self.label}: building the motion database ({done}/{total} {self.unit}s read; "
-                  "cached for the next start)...", file=self.stream, flush=True)
+            read = f"{self.done}/{self.total} {self.unit}s read" if self.total else "reading the takes"
+            print(f"{self.label}: building the motion database ({read}; cached for the next start)...",
+                  file=self.stream, flush=True)
 
     def close(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
         if self.bar is not None:
             self.bar.close()
             self.bar = None
         elif self.announced:
-            print(f"{self.label}: database built ({self.done}/{self.total} {self.unit}s) in "
-                  f"{time.monotonic() - self.started:.1f} s", file=self.stream, flush=True)
-        self.started = None
-        self.announced = False
+            print(f"{self.label}: database ready ({self.done}/{self.total} {self.unit}s) in "
+                  f"{time.monotonic() - self._created:.1f} s", file=self.stream, flush=True)
+        with self._lock:
+            self.started = None
+            self.announced = False
 
     def __enter__(self):
         return self
