@@ -74,14 +74,14 @@ BASELINE: dict[str, list[str]] = {
     "motion info": ["{bvh}"],
     "motion export": ["{bvh}", "--csv", "{out}/e.csv"],
     "motion retarget": ["{bvh}", "--character", "man", "--out", "{out}/r.bvh", "--no-feet"],
-    "motion strike": ["--character", "man", "--limb", "right_hand", "--target", "0", "1.4", "0.6",
+    "motion strike": ["--character", "man", "--limb", "right_foot", "--target", "0", "1.0", "0.8",
                       "--out", "{out}/s.bvh"],
     "characters": [],
     "strikes": ["{bvh}"],
     "db build": ["--out", "{out}/db.npz", "--no-progress"],
     "db info": [],
     "db report": ["--out", "{out}/dbrep"],
-    "db query": ["--character", "man", "--limb", "right_hand", "--target", "0", "1.4", "0.6"],
+    "db query": ["--character", "man", "--limb", "right_foot", "--target", "0", "1.0", "0.8"],
     "tracker listen": ["--port", "0", "--timeout", "0.05"],
     "tracker record": ["--port", "0", "--timeout", "0.05", "--out", "{out}/rec.jsonl"],
     "sim-tracker": ["--duration", "0.05", "--quiet", "--command-port", "off", "--port", "{sink}"],
@@ -252,8 +252,8 @@ def workspace(tmp_path, mocap_dir, monkeypatch):
     inputs = tmp_path / "in"
     data = inputs / "data" / "cmu"
     data.mkdir(parents=True)
-    take = data / "135_08.bvh"
-    shutil.copy(mocap_dir / "cmu-mocap" / "bvh" / "135_08.bvh", take)
+    take = data / "135_04.bvh"     # three kicks: the database has clips, `run` a session
+    shutil.copy(mocap_dir / "cmu-mocap" / "bvh" / "135_04.bvh", take)
     shutil.copy(mocap_dir / "cmu-mocap" / "asf_amc" / "135.asf", inputs / "skeleton.asf")
     (inputs / "small.bvh").write_text(SMALL_BVH)
     (inputs / "points.toml").write_text('[[points]]\nname = "a"\nroom_m = [0, 0, 0]\n')
