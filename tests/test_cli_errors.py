@@ -290,3 +290,18 @@ def test_motion_strike_on_a_cold_cache_says_it_is_building(capsys, tmp_path, dat
     code, _, err = run(capsys, "--data", data_dir, "motion", "strike", "--character", "man", "--limb", "right_foot",
                        "--target", "0", "1.0", "0.8", "--cache", tmp_path / "c.npz")
     assert code == 0 and "building the motion database" in err and (tmp_path / "c.npz").exists()
+
+
+def test_run_logs_its_stop_reason_and_where_it_listens(capsys, tmp_path, data_dir):
+    log = tmp_path / "s.jsonl"
+    code, out, err = run(capsys, "--data", data_dir, "run", "--sim", "--no-render", "--duration", "0.3",
+                         "--no-devices", "--log", log, "--report", tmp_path / "rep")
+    assert "tracker: listening on UDP port" in err, err      # stdin under pytest has no fileno
+    code, out, err = run(capsys, "--data", data_dir, "run", "--sim", "--no-render", "--duration", "0.3",
+                         "--no-devices", "--log", log, "--report", tmp_path / "rep", "--json")
+    assert code == 0, err
+    import json
+
+    last = json.loads(log.read_text().splitlines()[-1])
+    assert last["event"] == "end" and last["reason"] == "duration"
+    assert json.loads((tmp_path / "rep" / "summary.json").read_text())["stop"] == "duration"

@@ -70,7 +70,7 @@ Frame Time: 0.0083333
 # {data} the one-take data directory, {out} the output folder, {in} the input folder)
 BASELINE: dict[str, list[str]] = {
     "run": ["--sim", "--no-render", "--duration", "0.2", "--no-report", "--no-devices", "--no-fetch",
-            "--log", "{out}/run.jsonl"],
+            "--json", "--log", "{out}/run.jsonl"],   # --json: no console (pytest's stdin has no fileno)
     "motion info": ["{bvh}"],
     "motion export": ["{bvh}", "--csv", "{out}/e.csv"],
     "motion retarget": ["{bvh}", "--character", "man", "--out", "{out}/r.bvh", "--no-feet"],
