@@ -95,6 +95,11 @@ def _open(args, cache_path: Path | None, *, rebuild: bool = False, k: int | None
     if not data.exists:
         raise DataDirError(f"no data directory: {data.describe()}")
     path = Path(cache_path) if cache_path else default_cache_path(data.path)
+    from vrfighter.motion.dbcache import MissingCacheError, check_cache_path
+
+    # refused before anything is shown or built: a path holding something else, a missing --db
+    if not check_cache_path(path) and must_exist and cache_path is not None:
+        raise MissingCacheError(path)
     bar = BuildProgress("db", enabled=progress) if delay is None else BuildProgress("db", enabled=progress, delay=delay)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", CacheWarning)

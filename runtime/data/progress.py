@@ -86,7 +86,7 @@ class BuildProgress:
         if self.bar is not None:
             self.bar.close()
             self.bar = None
-        elif self.announced:
+        elif self.announced and self.total:
             print(f"{self.label}: database ready ({self.done}/{self.total} {self.unit}s) in "
                   f"{time.monotonic() - self._created:.1f} s", file=self.stream, flush=True)
         with self._lock:
