@@ -23,6 +23,7 @@ from pathlib import Path
 
 def register(subparsers) -> None:
     """Add ``data where``, ``data fetch`` and ``data survey`` to the top-level subcommands."""
+    from . import args as A  # stdlib only (the parser must stay light)
     parser = subparsers.add_parser(
         "data", help="find or download the motion-capture data",
         description="Find or download the motion-capture data files.")
@@ -54,7 +55,7 @@ def register(subparsers) -> None:
                             "assimp-boxing-toes")
     fetch.add_argument("--manifest", metavar="FILE",
                        help="another manifest TOML (default: the packaged one)")
-    fetch.add_argument("--timeout", metavar="SECONDS", type=float, default=60.0,
+    fetch.add_argument("--timeout", metavar="SECONDS", type=A.positive, default=60.0,
                        help="network timeout per request (default: 60)")
     fetch.add_argument("--no-progress", action="store_true", help="no progress bar")
     fetch.add_argument("--json", action="store_true", help="print the report as JSON")

@@ -45,10 +45,11 @@ def register(sub, members=()) -> None:
 
 
 def _common(parser) -> None:
+    from . import args as A  # stdlib only (the parser must stay light)
     parser.add_argument("file", metavar="FILE", help="a .bvh, .amc or .asf file")
     parser.add_argument("--asf", metavar="SKELETON.asf", help="ASF skeleton of an AMC file "
                         "(default: the .asf beside it whose name prefixes the AMC's)")
-    parser.add_argument("--scale", type=float, metavar="M_PER_UNIT",
+    parser.add_argument("--scale", type=A.positive, metavar="M_PER_UNIT",
                         help="metres per file unit, overriding the file or the size-based guess")
     parser.add_argument("--body-map", metavar="TOML", help="TOML file overriding canonical body points")
 
@@ -84,10 +85,13 @@ def describe(motion, path: str, body_map_override: str | None = None) -> dict:
         "body_map": None,
         "notes": list(motion.notes),
     }
+    # a --body-map the user gave that cannot be read or used is an error (BodyMapError), not a note
+    override = load_body_map_override(body_map_override) if body_map_override else None
     try:
-        override = load_body_map_override(body_map_override) if body_map_override else None
         body_map = find_body_map(skeleton, override=override)
     except BodyMapError as err:
+        if override is not None:
+            raise BodyMapError(f"--body-map {body_map_override}: {err}", getattr(err, "missing", ())) from None
         result["body_map_error"] = str(err)
         result["body_map_missing"] = list(err.missing)
         return result
@@ -222,9 +226,11 @@ def run_export(args) -> int:
         return 0
     target = Path(args.csv)
     try:
+        from vrfighter.geom.atomic import write_atomic
+
         buffer = io.StringIO()
         export_csv(motion, buffer, args.units)
-        target.write_text(buffer.getvalue(), encoding="utf-8")
+        write_atomic(target, lambda fh: fh.write(buffer.getvalue()))
     except OSError as err:
         print(f"error: cannot write {target}: {err.strerror or err}", file=sys.stderr)
         return 2

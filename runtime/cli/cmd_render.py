@@ -25,6 +25,7 @@ from pathlib import Path
 
 def register(sub) -> None:
     """Add ``render-still`` to the subcommand parser ``sub``."""
+    from . import args as A  # stdlib only (the parser must stay light)
     from vrfighter.runtime.render.modes import DISPLAY_ONLY_MODES, MODES  # names only, no GL
 
     still_modes = [m for m in MODES if m not in DISPLAY_ONLY_MODES]
@@ -44,7 +45,7 @@ def register(sub) -> None:
     parser.add_argument("--screen", metavar="NAME", help="which screen of the rig (default: the first)")
     parser.add_argument("--size", metavar="WxH", help="each eye's image in pixels (default: 1280 wide "
                         "at the screen's aspect; 1280x720 for the operator view)")
-    parser.add_argument("--supersample", type=int, default=2, metavar="N",
+    parser.add_argument("--supersample", type=A.int_range(1, 8), default=2, metavar="N",
                         help="render N times larger and average down (default: 2; 1 = exact pixels)")
     parser.add_argument("--all-screens", action="store_true",
                         help="every screen of the rig, laid out unfolded around the main one (a CAVE)")
@@ -55,17 +56,18 @@ def register(sub) -> None:
     parser.set_defaults(func=run)
 
 
-def _parse_size(text: str | None) -> tuple[int, int] | None:
-    if text is None:
-        return None
-    w, sep, h = text.lower().partition("x")
+def _parse_size(text) -> tuple[int, int] | None:
+    """``--size`` checked by :func:`vrfighter.runtime.cli.args.size` (the message says the limit);
+    ValueError for a bad one (the handler's one error line)."""
+    from . import args as A  # stdlib only (the parser must stay light)
+    if text is None or isinstance(text, tuple):
+        return text
+    import argparse
+
     try:
-        size = (int(w), int(h))
-    except ValueError:
-        size = None
-    if not sep or size is None or min(size) < 1 or max(size) > 8192:
-        raise ValueError(f"--size {text!r}: expected WIDTHxHEIGHT in pixels, e.g. 1280x720")
-    return size
+        return A.size(text)
+    except argparse.ArgumentTypeError as err:
+        raise ValueError(f"--size: {err}") from None
 
 
 def _resolve_pose_path(path: str, data_arg: str | None) -> Path:

@@ -8,19 +8,22 @@ from __future__ import annotations
 
 import json
 import sys
+import warnings
 from pathlib import Path
 
 
 def _options(parser) -> None:
+    from . import args as A  # stdlib only (the parser must stay light)
     parser.add_argument("--character", required=True, metavar="NAME", help="a character of the library")
     parser.add_argument("--characters-file", metavar="TOML", help="character library (default: the shipped one)")
     parser.add_argument("--limb", required=True, help="left_hand, right_hand, left_foot or right_foot")
-    parser.add_argument("--target", required=True, nargs=3, type=float, metavar=("X", "Y", "Z"),
+    parser.add_argument("--target", required=True, nargs=3, type=A.finite, metavar=("X", "Y", "Z"),
                         help="target in the fighter's root frame (m; X left, Y up, Z forward)")
     parser.add_argument("--mode", choices=("fixed", "follow"), default="fixed")
     parser.add_argument("--out", metavar="OUT.bvh", help="write the adapted strike as BVH")
     parser.add_argument("--cache", metavar="NPZ", help="database cache file (default: in the data dir's user cache)")
-    parser.add_argument("--fps", type=float, default=120.0, help="adaptation frame rate (default 120)")
+    parser.add_argument("--fps", type=A.number_range(1, 1000), default=120.0,
+                        help="adaptation frame rate, 1..1000 (default 120)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(func=run)
 
@@ -41,7 +44,10 @@ def run(args) -> int:
     from vrfighter.motion.adaptation import Adapter, unpack
     from vrfighter.motion.bvh import write_bvh
     from vrfighter.motion.characters import CharacterError, find_character, load_characters
-    from vrfighter.motion.dbcache import open_database
+    from vrfighter.motion.dbcache import CacheError, open_database
+    from vrfighter.motion.database import DatabaseError
+    from vrfighter.runtime.data.cache import default_cache_path
+    from vrfighter.runtime.data.progress import BuildProgress
     from vrfighter.motion.mirep import decode
     from vrfighter.motion.retrieval import Request, RequestError, Retriever, guard_pose
 
@@ -52,11 +58,18 @@ def run(args) -> int:
         chars = load_characters(args.characters_file or CHARACTERS_FILE)
         character = find_character(chars, args.character)
         request = Request.make(args.limb, args.target)
-    except (DataDirError, CharacterError, RequestError, KeyError, ValueError) as err:
+        if not data.exists:
+            raise DataDirError(f"no data directory: {data.describe()}")
+        # the same cache as `db build` / `run` by default; a --cache that is not a cache is refused untouched
+        cache = Path(args.cache) if args.cache else default_cache_path(data.path)
+        with warnings.catch_warnings(record=True) as caught, BuildProgress("motion strike") as progress:
+            warnings.simplefilter("always")
+            db = open_database(data.path, cache, progress=progress, write_errors="warn")
+        for w in caught:
+            print(f"warning: {w.message}", file=sys.stderr)
+    except (DataDirError, CharacterError, RequestError, DatabaseError, CacheError, KeyError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    cache = Path(args.cache) if args.cache else None
-    db = open_database(data.path, cache)
     retriever = Retriever(db, chars)
     adapter = Adapter(character, guard_pose(db))
     dt = 1.0 / args.fps

@@ -22,6 +22,7 @@ import json
 import sys
 import time
 
+
 DEFAULT_PORT = 5000
 """DTrack's usual data port: :data:`vrfighter.drivers.receiver.DEFAULT_PORT` (a test checks they
 agree; the parser does not import the drivers)."""
@@ -53,32 +54,31 @@ def register(subparsers) -> None:
 
 
 def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
-    return value
+    from . import args as A
+
+    return A.positive_int(text)
 
 
 def _positive_float(text: str) -> float:
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
+    from . import args as A
+
+    return A.positive(text)   # finite too: --timeout 1e400 would wait forever
 
 
 def _common(parser) -> None:
-    parser.add_argument("--port", type=int, default=DEFAULT_PORT,
+    from . import args as A  # stdlib only (the parser must stay light)
+    parser.add_argument("--port", type=A.port, default=DEFAULT_PORT,
                         help=f"UDP port DTrack sends to (default {DEFAULT_PORT})")
-    parser.add_argument("--multicast", metavar="GROUP", help="join this multicast group (224.0.0.0/4)")
-    parser.add_argument("--interface", metavar="IP",
+    parser.add_argument("--multicast", metavar="GROUP", type=A.host, help="join this multicast group (224.0.0.0/4)")
+    parser.add_argument("--interface", metavar="IP", type=A.host,
                         help="local interface address: the multicast membership's, or the unicast bind address")
-    parser.add_argument("--allow", metavar="IP", nargs="+", action="extend",
+    parser.add_argument("--allow", metavar="IP", nargs="+", action="extend", type=A.host,
                         help="accept datagrams only from these addresses (others are counted and dropped)")
     parser.add_argument("--timeout", type=_positive_float, metavar="S",
                         help="give up (exit 1) after S seconds without a datagram")
     parser.add_argument("--lost-after", type=_positive_float, default=0.5, metavar="S",
                         help="report tracking lost after S seconds of silence (default 0.5)")
-    parser.add_argument("--firewall", metavar="HOST",
+    parser.add_argument("--firewall", metavar="HOST", type=A.host,
                         help="send the stateful-firewall datagram to HOST:50107 (the controller)")
 
 
@@ -155,11 +155,14 @@ def run_listen(args) -> int:
 def run_record(args) -> int:
     """Record until ``--count`` datagrams, ``--duration`` seconds, ``--timeout`` or Ctrl-C."""
     from vrfighter.drivers.recording import RecordingWriter
+    from vrfighter.geom.atomic import AtomicFile
 
     try:
-        writer = RecordingWriter(args.out, port=args.port, multicast=args.multicast)
+        # rows go to a temporary file renamed over --out at the end: an existing file is replaced whole
+        target = AtomicFile(args.out)
+        writer = RecordingWriter(args.out, port=args.port, multicast=args.multicast, file=target.file)
     except OSError as err:
-        print(f"error: tracker record: cannot write {args.out}: {err}", file=sys.stderr)
+        print(f"error: cannot write the recording ({args.out}: {err.strerror or err})", file=sys.stderr)
         return 2
     limit = args.count
 
@@ -170,7 +173,7 @@ def run_record(args) -> int:
     try:
         receiver = _open(args, on_datagram=store)
     except (OSError, ValueError) as err:
-        writer.close()
+        target.abort()
         print(f"error: tracker record on port {args.port}: {err}", file=sys.stderr)
         return 2
     code = 0
@@ -193,5 +196,6 @@ def run_record(args) -> int:
             print(_summary(receiver), file=sys.stderr)
     finally:
         writer.close()
+        target.commit()
     print(f"tracker: wrote {writer.count} datagrams to {args.out}", file=sys.stderr)
     return code
