@@ -57,29 +57,3 @@ def fit_plane(points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     _, _, vt = np.linalg.svd(p - c)
     n = vt[2]
     return c, n, (p - c) @ n
-
-
-def fit_residuals(model, seen, rotation, translation) -> np.ndarray:
-    """Per-point distances ``|R model_i + t - seen_i|`` ``(m,)``, in the units of the points."""
-    a = np.asarray(model, dtype=np.float64)
-    b = np.asarray(seen, dtype=np.float64)
-    return np.linalg.norm(a @ np.asarray(rotation).T + np.asarray(translation) - b, axis=1)
-
-
-def pairwise_distances(points) -> np.ndarray:
-    """The (n, n) matrix of distances between points ``(n, 3)``."""
-    p = np.asarray(points, dtype=np.float64)
-    return np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1)
-
-
-def fit_plane(points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Least-squares plane through points ``(n, 3)``, n >= 3.
-
-    Returns ``(centroid (3,), unit normal (3,), signed distances (n,))``; the normal's sign is
-    arbitrary (the caller orients it).
-    """
-    p = np.asarray(points, dtype=np.float64)
-    c = p.mean(axis=0)
-    _, _, vt = np.linalg.svd(p - c)
-    n = vt[2]
-    return c, n, (p - c) @ n
