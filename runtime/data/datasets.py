@@ -802,9 +802,10 @@ def _load_state(dest: Path) -> dict:
 
 
 def _save_state(dest: Path, state: dict) -> None:
-    tmp = dest / (STATE_FILE + ".part")
-    tmp.write_text(json.dumps(state, indent=1, sort_keys=True), encoding="utf-8")
-    os.replace(tmp, dest / STATE_FILE)
+    """The fetch state file of ``dest``, written whole or not at all."""
+    from vrfighter.geom.atomic import write_text_atomic
+
+    write_text_atomic(dest / STATE_FILE, json.dumps(state, indent=1, sort_keys=True))
 
 
 # --------------------------------------------------------------------------------------------
