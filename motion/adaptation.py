@@ -881,6 +881,17 @@ class Adapter:
         in progress (the fighter holds its guard: it can be re-placed)."""
         return self.strike_state is None and self._prev is None and self._morph is None and not self._walking
 
+    @property
+    def playing(self) -> bool:
+        """True while a strike plays or its fade back to the guard is in progress."""
+        return self.strike_state is not None or self._prev is not None
+
+    @property
+    def last_row(self):
+        """The morphology-independent row of the last output pose (before the first step: the
+        current layer's), as :func:`unpack` takes it."""
+        return self._last_out or self.layer.sample(self.body.leg_scale)
+
     def root_frame(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """The fighter's current root frame: floor origin under the pelvis (x, z) and facing (x, z)."""
         row = self._last_out or self.layer.sample(self.body.leg_scale)

@@ -49,8 +49,8 @@ def register(sub) -> None:
                         help="render N times larger and average down (default: 2; 1 = exact pixels)")
     parser.add_argument("--all-screens", action="store_true",
                         help="every screen of the rig, laid out unfolded around the main one (a CAVE)")
-    parser.add_argument("--ppm", type=float, default=200.0, metavar="N",
-                        help="--all-screens: pixels per metre of screen (default: 200)")
+    parser.add_argument("--ppm", type=A.number_range(10, 2000), default=200.0, metavar="N",
+                        help="--all-screens: pixels per metre of screen, 10..2000 (default: 200)")
     parser.add_argument("--out", required=True, metavar="PNG", help="output image")
     parser.add_argument("--json", action="store_true", help="print what was rendered as one JSON object")
     parser.set_defaults(func=run)

@@ -36,12 +36,9 @@ def register_strike(motion_sub) -> None:
 def run(args) -> int:
     """``vrfighter motion strike``: exit 0, or 2 for bad input."""
     import statistics
-    import time
-
-    import numpy as np
 
     from vrfighter.calibration.library import CHARACTERS_FILE
-    from vrfighter.motion.adaptation import Adapter, unpack
+    from vrfighter.motion.adaptation import unpack
     from vrfighter.motion.bvh import write_bvh
     from vrfighter.motion.characters import CharacterError, find_character, load_characters
     from vrfighter.motion.dbcache import CacheError, open_database
@@ -49,7 +46,8 @@ def run(args) -> int:
     from vrfighter.runtime.data.cache import default_cache_path
     from vrfighter.runtime.data.progress import BuildProgress
     from vrfighter.motion.mirep import decode
-    from vrfighter.motion.retrieval import Request, RequestError, Retriever, guard_pose
+    from vrfighter.motion.retrieval import Request, RequestError
+    from vrfighter.runtime.app.strike import run_strike
 
     from vrfighter.runtime.data.datadir import DataDirError, resolve_data_dir
 
@@ -70,24 +68,10 @@ def run(args) -> int:
     except (DataDirError, CharacterError, RequestError, DatabaseError, CacheError, KeyError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    retriever = Retriever(db, chars)
-    adapter = Adapter(character, guard_pose(db))
-    dt = 1.0 / args.fps
-    adapter.step(dt)
-    rows, times = [adapter._last_out], []
-    root = adapter.root_frame()
-    selection = retriever.search(adapter.current_pose(), character, request)
-    adapter.strike_selection(selection, db, mode=args.mode, root_frame=root)
-    while adapter.strike_state is not None or adapter._prev is not None:
-        start = time.perf_counter()
-        pose = adapter.step(dt)
-        times.append(time.perf_counter() - start)
-        rows.append(pose.row)
-        if len(rows) > 100000:
-            break
-    hit = adapter.hits[-1] if adapter.hits else None
+    strike = run_strike(db, chars, character, request, fps=args.fps, mode=args.mode)
+    selection, hit, times = strike.selection, strike.hit, strike.step_s
     if args.out:
-        decoded = decode(adapter.body.exact_layout(), unpack(rows, args.fps))
+        decoded = decode(strike.adapter.body.exact_layout(), unpack(strike.rows, args.fps))
         write_bvh(args.out, decoded.to_motion(args.fps, source="vrfighter motion strike"))
     result = {
         "clip": selection.clip, "actor": selection.actor, "kind": selection.kind, "character": character.name,
@@ -104,5 +88,4 @@ def run(args) -> int:
     else:
         for k, v in result.items():
             print(f"{k:<16} {v}")
-    del np
     return 0
