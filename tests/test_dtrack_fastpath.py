@@ -47,6 +47,17 @@ def test_typical_datagram_takes_the_whole_datagram_path():
     assert _same(TYPICAL.replace(b"][2", b"] [2")) is not None
 
 
+def test_dtrack1_trailing_blanks_take_the_fast_path():
+    """One blank before a line end (after ']' or after a header value) is DTrack1's; the fast
+    path reads it in place (no copy of the datagram), and declines doubled blanks."""
+    for data in [b"fr 1 \r\n6dcal 2 \r\n3d 1 [1 1.0][1 2 3] \r\n", b"fr 1 ", b"fr 1 \r\n3d 0 \r\n",
+                 b"fr 1\r\n3d 1 [1 1.0][1 2 3] ", TYPICAL.replace(b"\r\n", b" \r\n")]:
+        assert _same(data) is not None, data
+    for data in [b"fr 1  \r\n", b"fr  1\r\n", b"fr 1\r\n3d 1 [1 1.0][1 2 3]  \r\n",
+                 b"fr 1 7\r\n", b"fr 1\r\n3d 1 [1 1.0][1 2 3] 7\r\n", b"fr 1\r\n3d 1 [1 1.0][1 2 3]7 \r\n"]:
+        _same(data)
+
+
 def test_values_outside_blocks_are_not_misread():
     for data in [b"fr 1\n3d 1 [1 ]7[2.0 3.0 4.0]\n", b"fr 1\n3d 1 [1 ] 7[2.0 3.0 4.0]\n",
                  b"fr 1\n3d 1 [1 ]7 [2.0 3.0 4.0]\n", b"fr 1\n3d 1 [1 1.0][2.0 3.0 ]7\n",

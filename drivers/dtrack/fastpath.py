@@ -72,19 +72,24 @@ class _Shape:
 def _shape(sk: bytes):
     """The :class:`_Shape` of a skeleton, or None when it is not canonical."""
     # value gaps: after a line start, after '[', after a blank not followed by '['
+    # or a line end (a blank after ']' before a line end or at the end is DTrack1's trailing
+    # blank; in a line without blocks, read() and _Plan take the last gap as such)
     values = []
-    prev = 10
+    prev = prev2 = 10
     for g, c in enumerate(sk):
-        if prev == 91 or (prev == 32 and c != 91) or (prev in (10, 13) and c not in (10, 13)):
+        if prev == 91 or (prev == 32 and c != 91 and not (prev2 == 93 and c in b"\r\n")) or \
+                (prev in (10, 13) and c not in (10, 13)):
             values.append(g)
-        prev = c
-    if prev == 91 or prev == 32:
+        prev2, prev = prev, c
+    if prev == 91 or (prev == 32 and prev2 != 93):
         values.append(len(sk))
     lines = []
     v = 0  # index into values
     offset = 0
     for ls in sk.splitlines(keepends=True):
         body = ls.rstrip(b"\r\n")
+        if body[-2:] == b"] ":
+            body = body[:-1]  # DTrack1's "] \r\n"
         if not body:
             return None  # a blank line, or a line of one token
         i = body.find(b"[")
@@ -117,14 +122,18 @@ def _shape(sk: bytes):
 class _Plan:
     """How to read the pieces of one shape with given identifiers (see the module docstring)."""
 
-    __slots__ = ("fixed", "want", "head_ints", "floats", "record_ints", "steps", "n_head",
-                 "n_floats", "n_values")
+    __slots__ = ("fixed", "want", "head_ints", "floats", "record_ints", "fields", "records",
+                 "kinds", "groups", "frame", "n_values")
 
     def __init__(self, shape: _Shape, idents: tuple):
         fixed, want, head_ints, floats, record_ints = [], [], [], [], []
         head_slots, float_slots, steps = [], [], []
+        trailing = 0  # lines without blocks ending in a blank (DTrack1): their last gap is empty
         for (ident_at, head_at, sizes, value_at), ident in zip(shape.lines, idents):
             layout = _LAYOUTS.get(ident)
+            if layout is not None and not sizes and len(head_at) == len(layout.head) + 1:
+                head_at = head_at[:-1]
+                trailing += 1
             if layout is None or len(head_at) != len(layout.head):
                 raise LookupError
             n = 0
@@ -179,9 +188,8 @@ class _Plan:
         # ``n_values`` pieces may be non-empty
         self.fixed = _getter(fixed)
         self.want = tuple(want)
-        self.n_values = len(shape.values)
-        self.head_ints, self.floats = _getter(head_ints), _getter(floats)
-        self.record_ints = _getter(record_ints)
+        self.n_values = len(shape.values) - trailing
+        self.floats = _getter(floats)
         # converted values: header ints, then floats, then record ints, in one tuple
         nh, nf = len(head_ints), len(floats)
         base = {"i": 0, "f": nh, "r": nh + nf}
@@ -189,34 +197,58 @@ class _Plan:
         def at(slot):
             return base[slot[0]] + slot[1]
 
-        self.steps = []
+        # Building the frame takes four getters and one map (see read()): ``fields`` gets every
+        # field of every record (a Ts2 is a record here) from the converted values, in order;
+        # ``records`` cuts that into one tuple per record, made into records with ``kinds``;
+        # ``groups`` makes the Frame fields from those (a Ts2, or a line's tuple of records);
+        # ``frame`` picks the Frame's fields from ``values + (None, ()) + groups``.
+        n_values = nh + nf + len(record_ints)
+        source = [n_values] * len(_FIELDS)  # None
+        source[_FIELDS.index("unknown")] = source[_FIELDS.index("errors")] = n_values + 1  # ()
+        parts, cuts, kinds, groups = [], [], [], []
+
+        def add_record(kind, items):
+            cuts.append(slice(len(parts), len(parts) + len(items)))
+            parts.extend(items)
+            kinds.append(kind)
+
         for index, kind, slots in head_slots + float_slots:
             if kind is None:
-                self.steps.append((index, None, itemgetter(at(slots[0]))))
-            else:
-                self.steps.append((index, kind, _getter([at(s) for s in slots])))
+                source[index] = at(slots[0])
+            else:  # ts2: one record from header integers
+                groups.append(len(kinds))
+                source[index] = n_values + 2 + len(groups) - 1
+                add_record(kind, [at(slot) for slot in slots])
         for index, record, records in steps:
-            # one getter for every field of every record of the line, in order; read() groups
-            # them by the record's number of fields
-            parts = []
+            if not records:
+                source[index] = n_values + 1  # a count of 0: ()
+                continue
+            first = len(kinds)
             for fields, where in records:
-                for f in fields:
-                    if isinstance(f, tuple):  # float columns of one record are consecutive
-                        parts.append(slice(at(where[f[0]]), at(where[f[1] - 1]) + 1))
-                    else:
-                        parts.append(at(where[f]))
-            width = len(records[0][0]) if records else 0
-            self.steps.append((index, record, (_getter(parts), width, len(records))))
-        self.n_head, self.n_floats = nh, nf
+                # float columns of one field are consecutive: a slice gives its tuple
+                add_record(record, [slice(at(where[f[0]]), at(where[f[1] - 1]) + 1)
+                                    if isinstance(f, tuple) else at(where[f]) for f in fields])
+            groups.append(slice(first, len(kinds)))
+            source[index] = n_values + 2 + len(groups) - 1
+        self.fields = _getter(parts) if parts else None
+        self.records, self.kinds, self.groups = _getter(cuts), tuple(kinds), _getter(groups)
+        self.frame = itemgetter(*source)
+        self.head_ints = _getter(head_ints) if head_ints else None
+        self.record_ints = _getter(record_ints) if record_ints else None
 
 
 def _plain_ints(toks: tuple):
     """The integers of ``toks`` when all are plain decimals of at most 18 digits, else None."""
-    if not toks:
-        return ()
-    if not b"".join(toks).isdigit() or not all(toks) or max(map(len, toks)) > MAX_DIGITS:
+    if not b"".join(toks).isdigit() or max(map(len, toks)) > MAX_DIGITS:
         return None
-    return tuple(map(int, toks))
+    try:
+        return tuple(map(int, toks))  # an empty token raises
+    except ValueError:
+        return None
+
+
+
+_NONE_EMPTY = (None, ())
 
 
 class FastPath:
@@ -227,10 +259,6 @@ class FastPath:
 
     def read(self, d: bytes):
         """The frame of a canonical datagram, or None (read it the careful way)."""
-        if b" \r" in d or b" \n" in d:  # DTrack1's "] \r\n": one blank before the line end
-            d = d.replace(b" \r", b"\r").replace(b" \n", b"\n")
-        if d[-1:] == b" ":
-            d = d[:-1]
         sk = d.translate(None, _DELETE)
         shape = self._shapes.get(sk, 0)
         if shape == 0:
@@ -255,9 +283,6 @@ class FastPath:
         if plan is None or plan.fixed(pieces) != plan.want or \
                 len(pieces) - pieces.count(b"") != plan.n_values:
             return None
-        values = _plain_ints(plan.head_ints(pieces))
-        if values is None:
-            return None
         try:
             floats = tuple(map(float, plan.floats(pieces)))
         except ValueError:
@@ -265,24 +290,25 @@ class FastPath:
         total = sum(floats)
         if total - total != 0.0:  # a NaN or infinity (or an overflowing sum): careful way
             return None
-        toks = plan.record_ints(pieces)
-        try:
-            ints = tuple(map(_SMALL_INTS.__getitem__, toks))
-        except KeyError:
-            ints = _plain_ints(toks)
+        values = floats
+        get = plan.head_ints
+        if get is not None:
+            ints = _plain_ints(get(pieces))
             if ints is None:
                 return None
-        values = values + floats + ints
-        out = _TEMPLATE.copy()
-        for index, kind, get in plan.steps:
-            if kind is None:
-                out[index] = get(values)
-            elif get.__class__ is tuple:
-                getter, width, n = get
-                fields = getter(values) if n else ()
-                if width == 1:
-                    fields = (fields,)
-                out[index] = tuple(map(_new, repeat(kind, n), zip(*[iter(fields)] * width)))
-            else:
-                out[index] = _new(kind, get(values))
-        return _new(Frame, out)
+            values = ints + values
+        get = plan.record_ints
+        if get is not None:
+            toks = get(pieces)
+            try:
+                ints = tuple(map(_SMALL_INTS.__getitem__, toks))
+            except KeyError:
+                ints = _plain_ints(toks)
+                if ints is None:
+                    return None
+            values = values + ints
+        get = plan.fields
+        if get is None:
+            return _new(Frame, plan.frame(values + _NONE_EMPTY))
+        records = tuple(map(_new, plan.kinds, plan.records(get(values))))
+        return _new(Frame, plan.frame(values + _NONE_EMPTY + plan.groups(records)))
