@@ -192,7 +192,7 @@ class _Plan:
         self.floats = _getter(floats)
         # converted values: header ints, then floats, then record ints, in one tuple
         nh, nf = len(head_ints), len(floats)
-        base = {"i": 0, "f": nh, "r": nh + nf}
+        base = {"i": 2, "f": 2 + nh, "r": 2 + nh + nf}  # after (None, ())
 
         def at(slot):
             return base[slot[0]] + slot[1]
@@ -201,10 +201,11 @@ class _Plan:
         # field of every record (a Ts2 is a record here) from the converted values, in order;
         # ``records`` cuts that into one tuple per record, made into records with ``kinds``;
         # ``groups`` makes the Frame fields from those (a Ts2, or a line's tuple of records);
-        # ``frame`` picks the Frame's fields from ``values + (None, ()) + groups``.
-        n_values = nh + nf + len(record_ints)
-        source = [n_values] * len(_FIELDS)  # None
-        source[_FIELDS.index("unknown")] = source[_FIELDS.index("errors")] = n_values + 1  # ()
+        # ``frame`` picks the Frame's fields from ``values + groups``, where ``values`` is
+        # ``(None, ())`` + the header integers + the floats + the record integers.
+        n_values = 2 + nh + nf + len(record_ints)
+        source = [0] * len(_FIELDS)  # None
+        source[_FIELDS.index("unknown")] = source[_FIELDS.index("errors")] = 1  # ()
         parts, cuts, kinds, groups = [], [], [], []
 
         def add_record(kind, items):
@@ -217,11 +218,11 @@ class _Plan:
                 source[index] = at(slots[0])
             else:  # ts2: one record from header integers
                 groups.append(len(kinds))
-                source[index] = n_values + 2 + len(groups) - 1
+                source[index] = n_values + len(groups) - 1
                 add_record(kind, [at(slot) for slot in slots])
         for index, record, records in steps:
             if not records:
-                source[index] = n_values + 1  # a count of 0: ()
+                source[index] = 1  # a count of 0: ()
                 continue
             first = len(kinds)
             for fields, where in records:
@@ -229,7 +230,7 @@ class _Plan:
                 add_record(record, [slice(at(where[f[0]]), at(where[f[1] - 1]) + 1)
                                     if isinstance(f, tuple) else at(where[f]) for f in fields])
             groups.append(slice(first, len(kinds)))
-            source[index] = n_values + 2 + len(groups) - 1
+            source[index] = n_values + len(groups) - 1
         self.fields = _getter(parts) if parts else None
         self.records, self.kinds, self.groups = _getter(cuts), tuple(kinds), _getter(groups)
         self.frame = itemgetter(*source)
@@ -238,14 +239,15 @@ class _Plan:
 
 
 def _plain_ints(toks: tuple):
-    """The integers of ``toks`` when all are plain decimals of at most 18 digits, else None."""
-    if not b"".join(toks).isdigit() or max(map(len, toks)) > MAX_DIGITS:
-        return None
+    """The integers of ``toks`` as the careful path reads them (``int``, at most 18 characters,
+    not negative), or None."""
     try:
-        return tuple(map(int, toks))  # an empty token raises
-    except ValueError:
+        ints = tuple(map(int, toks))
+    except ValueError:  # not an integer, or empty
         return None
-
+    if max(map(len, toks)) > MAX_DIGITS or min(ints) < 0:
+        return None
+    return ints
 
 
 _NONE_EMPTY = (None, ())
@@ -290,13 +292,20 @@ class FastPath:
         total = sum(floats)
         if total - total != 0.0:  # a NaN or infinity (or an overflowing sum): careful way
             return None
-        values = floats
         get = plan.head_ints
-        if get is not None:
-            ints = _plain_ints(get(pieces))
-            if ints is None:
+        if get is None:
+            values = _NONE_EMPTY + floats
+        else:
+            toks = get(pieces)
+            joined = b"".join(toks)
+            try:
+                ints = tuple(map(int, toks))  # an empty token raises
+            except ValueError:
                 return None
-            values = ints + values
+            if not (joined.isdigit() and len(joined) <= MAX_DIGITS) and \
+                    (max(map(len, toks)) > MAX_DIGITS or min(ints) < 0):
+                return None  # as _plain_ints() checks
+            values = _NONE_EMPTY + ints + floats
         get = plan.record_ints
         if get is not None:
             toks = get(pieces)
@@ -309,6 +318,6 @@ class FastPath:
             values = values + ints
         get = plan.fields
         if get is None:
-            return _new(Frame, plan.frame(values + _NONE_EMPTY))
+            return _new(Frame, plan.frame(values))
         records = tuple(map(_new, plan.kinds, plan.records(get(values))))
-        return _new(Frame, plan.frame(values + _NONE_EMPTY + plan.groups(records)))
+        return _new(Frame, plan.frame(values + plan.groups(records)))
