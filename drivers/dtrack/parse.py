@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import re
 from itertools import chain, repeat
+from math import isfinite
 from operator import getitem as _getitem
 from operator import gt as _gt
 
@@ -78,6 +79,7 @@ def _layout_handler(layout: Layout):
     need = layout.blocks  # a block's token list holds its values and its "]"
     cuts = tuple(slice(0, size) for size in layout.blocks)
     is_int_column = tuple(c in int_names for c in range(stride))
+    one = (1,) * nb
 
     def handler(head, blocks):
         if not nb:
@@ -109,10 +111,9 @@ def _layout_handler(layout: Layout):
             return out, 0
         if len(blocks) < nb * n:  # the line ends early, unless an earlier record has a flaw
             complete = len(blocks) // nb
-            if _records_in_bulk(blocks, complete) is None:
-                _records_one_by_one(blocks, complete)
+            _records_in_bulk(blocks, complete)  # raises at a flaw
             _records_one_by_one(blocks, complete + 1, complete)  # raises at its flaw or its end
-        out[layout.field] = _records_in_bulk(blocks, n) or _records_one_by_one(blocks, n)
+        out[layout.field] = _records_in_bulk(blocks, n)
         return out, nb * n
 
     def _records_one_by_one(blocks, n, first=0):
@@ -134,37 +135,96 @@ def _layout_handler(layout: Layout):
                                            for f in fields]))
         return tuple(records)
 
+
     def _records_in_bulk(blocks, n):
-        """The same records read column by column with whole-line conversions, or None when
-        anything is off (then :func:`_records_one_by_one` finds and reports the flaw)."""
+        """Records 0..n-1 (the line has at least ``nb * n`` blocks) read column by column
+        with whole-column conversions; at a flaw, raises :class:`_Bad` for the first flawed
+        record (found by converting in chunks, then read by :func:`_records_one_by_one`)."""
         if not n:
             return ()
-        lists = blocks.token_lists()[:nb * n]  # each ends with its "]"
-        if len(lists) < nb * n or not all(map(_gt, map(len, lists), need * n)):
-            return None
-        flat = list(chain.from_iterable(map(_getitem, lists, cuts * n)))
-        columns = []
-        try:
-            for c, is_int in enumerate(is_int_column):
-                col = flat[c::stride]
-                if is_int:
-                    if max(map(len, col)) > _MAX_DIGITS:
-                        return None
-                    col = list(map(int, col))
-                    if min(col) < 0:
-                        return None
-                else:
-                    col = list(map(float, col))
-                    total = sum(col)
-                    if total - total != 0.0:
-                        return None
-                columns.append(col)
-        except ValueError:
-            return None
+        complete = n
+        # the common case: every record's blocks hold as many values as the first record's
+        # (the values needed, or more: extra values are ignored); each block ends with "]"
+        have = [len(blocks[k]) for k in range(nb)]
+        starts = _starts(have)
+        per_record = sum(have) + nb
+        toks = blocks.text.replace("]", " ] ").replace("[", " ").split()[:n * per_record]
+        if all(map(_gt, map(int.__add__, have, one), sizes)) and \
+                len(toks) == n * per_record and toks.count("]") == n * nb and \
+                all(toks[at + h::per_record].count("]") == n for at, h in zip(starts, have)):
+            columns = [toks[at + c::per_record] for at, size in zip(starts, sizes)
+                       for c in range(size)]
+        else:  # blocks of varying sizes, or too few values
+            lists = blocks.token_lists()[:nb * n]  # each ends with its "]"
+            if not all(map(_gt, map(len, lists), need * n)):
+                short = next(k for k, (have, size) in enumerate(zip(map(len, lists), need * n))
+                             if have <= size)
+                complete = short // nb  # records before it are complete
+                lists = lists[:nb * complete]
+            flat = list(chain.from_iterable(map(_getitem, lists, cuts * complete)))
+            columns = [flat[c::stride] for c in range(stride)]
+        bad = complete  # the first record with a bad value
+        for c, is_int in enumerate(is_int_column):
+            col = columns[c]
+            ok = _int_column(col) if is_int else _float_column(col)
+            if ok is None:
+                bad = min(bad, _first_bad(col, is_int, bad))
+            columns[c] = ok
+        if bad < n:
+            _records_one_by_one(blocks, bad + 1, bad)  # raises at the flaw in record ``bad``
+            return _records_one_by_one(blocks, n)  # not reached: the record has a flaw
         parts = [columns[f] if f.__class__ is int else zip(*columns[f[0]:f[1]]) for f in fields]
         return tuple(map(_new, repeat(layout.record, n), zip(*parts)))
 
     return handler
+
+
+def _starts(sizes):
+    """Where each block's values start among a record's tokens (each block ends with "]")."""
+    out, at = [], 0
+    for size in sizes:
+        out.append(at)
+        at += size + 1
+    return out
+
+
+def _int_column(col: list):
+    """The integers of ``col`` as :func:`_int_at` reads them, or None at any flaw."""
+    if not col:
+        return []
+    if max(map(len, col)) > _MAX_DIGITS:
+        return None
+    try:
+        vals = list(map(int, col))
+    except ValueError:
+        return None
+    return vals if min(vals) >= 0 else None
+
+
+def _float_column(col: list):
+    """The finite floats of ``col``, or None at any flaw."""
+    try:
+        vals = list(map(float, col))
+    except ValueError:
+        return None
+    total = sum(vals)
+    if total - total != 0.0 and not all(map(isfinite, vals)):
+        return None
+    return vals
+
+
+def _first_bad(col: list, is_int: bool, limit: int) -> int:
+    """Index of the first flawed token of ``col`` below ``limit`` (else ``limit``): converts
+    chunks in bulk, then one chunk token by token."""
+    check = _int_column if is_int else _float_column
+    for lo in range(0, limit, _CHUNK):
+        chunk = col[lo:min(lo + _CHUNK, limit)]
+        if check(chunk) is None:
+            return lo + next(k for k, tok in enumerate(chunk) if check([tok]) is None)
+    return limit
+
+
+_CHUNK = 64
 
 
 # ---- the value-dependent lines: hand-written handlers -------------------------------------
