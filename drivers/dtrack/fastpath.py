@@ -61,12 +61,13 @@ class _Shape:
     of its header values, block sizes, pieces of its record values); ``values`` = the pieces
     that hold a value (all others must be empty)."""
 
-    __slots__ = ("lines", "values", "idents", "plans")
+    __slots__ = ("lines", "values", "n_pieces", "idents", "plans", "last")
 
-    def __init__(self, lines, values):
-        self.lines, self.values = lines, values
+    def __init__(self, lines, values, n_pieces):
+        self.lines, self.values, self.n_pieces = lines, values, n_pieces
         self.idents = _getter([line[0] for line in lines])
         self.plans: dict = {}
+        self.last = None  # the plan that read this shape last
 
 
 def _shape(sk: bytes):
@@ -116,24 +117,24 @@ def _shape(sk: bytes):
         offset += len(ls)
     if not lines or v != len(values):
         return None
-    return _Shape(tuple(lines), values)
+    return _Shape(tuple(lines), values, len(sk) + 1)
 
 
 class _Plan:
     """How to read the pieces of one shape with given identifiers (see the module docstring)."""
 
     __slots__ = ("fixed", "want", "head_ints", "floats", "record_ints", "fields", "records",
-                 "kinds", "groups", "frame", "n_values")
+                 "kinds", "groups", "frame")
 
     def __init__(self, shape: _Shape, idents: tuple):
         fixed, want, head_ints, floats, record_ints = [], [], [], [], []
         head_slots, float_slots, steps = [], [], []
-        trailing = 0  # lines without blocks ending in a blank (DTrack1): their last gap is empty
+        dropped = []  # lines without blocks ending in a blank (DTrack1): their last gap is empty
         for (ident_at, head_at, sizes, value_at), ident in zip(shape.lines, idents):
             layout = _LAYOUTS.get(ident)
             if layout is not None and not sizes and len(head_at) == len(layout.head) + 1:
+                dropped.append(head_at[-1])
                 head_at = head_at[:-1]
-                trailing += 1
             if layout is None or len(head_at) != len(layout.head):
                 raise LookupError
             n = 0
@@ -183,12 +184,12 @@ class _Plan:
             steps.append((_FIELDS.index(layout.field), layout.record, records))
         if len(set(idents)) != len(idents):
             raise LookupError
-        # the identifiers and counts must be these; the gaps that must be empty are checked by
-        # counting: every value gap holds text (an empty one fails its conversion), so exactly
-        # ``n_values`` pieces may be non-empty
-        self.fixed = _getter(fixed)
-        self.want = tuple(want)
-        self.n_values = len(shape.values) - trailing
+        # the identifiers and counts must be these, and every other gap than the values' empty
+        # (a value gap holds text: an empty one fails its conversion)
+        used = set(shape.values).difference(dropped)
+        empty = [g for g in range(shape.n_pieces) if g not in used]
+        self.fixed = _getter(fixed + empty)
+        self.want = tuple(want) + (b"",) * len(empty)
         self.floats = _getter(floats)
         # converted values: header ints, then floats, then record ints, in one tuple
         nh, nf = len(head_ints), len(floats)
@@ -251,6 +252,7 @@ def _plain_ints(toks: tuple):
 
 
 _NONE_EMPTY = (None, ())
+_small_int = _SMALL_INTS.__getitem__
 
 
 class FastPath:
@@ -272,19 +274,21 @@ class FastPath:
         if shape is None:
             return None
         pieces = d.translate(_TO_CUT).split(b"]")
-        idents = shape.idents(pieces)
-        plan = shape.plans.get(idents, 0)
-        if plan == 0:
-            if len(shape.plans) >= _MAX_PLANS:
-                shape.plans.clear()
-            try:
-                plan = _Plan(shape, idents)
-            except LookupError:
-                plan = None
-            shape.plans[idents] = plan
-        if plan is None or plan.fixed(pieces) != plan.want or \
-                len(pieces) - pieces.count(b"") != plan.n_values:
-            return None
+        plan = shape.last  # its check covers the identifiers: try it first
+        if plan is None or plan.fixed(pieces) != plan.want:
+            idents = shape.idents(pieces)
+            plan = shape.plans.get(idents, 0)
+            if plan == 0:
+                if len(shape.plans) >= _MAX_PLANS:
+                    shape.plans.clear()
+                try:
+                    plan = _Plan(shape, idents)
+                except LookupError:
+                    plan = None
+                shape.plans[idents] = plan
+            if plan is None or plan.fixed(pieces) != plan.want:
+                return None
+            shape.last = plan
         try:
             floats = tuple(map(float, plan.floats(pieces)))
         except ValueError:
@@ -310,7 +314,7 @@ class FastPath:
         if get is not None:
             toks = get(pieces)
             try:
-                ints = tuple(map(_SMALL_INTS.__getitem__, toks))
+                ints = tuple(map(_small_int, toks))
             except KeyError:
                 ints = _plain_ints(toks)
                 if ints is None:
