@@ -504,3 +504,30 @@ def test_32_kib_garbage_and_huge_counts_finish_quickly():
         start = time.perf_counter()
         _check_total(data)
         assert time.perf_counter() - start < 1.0, data[:40]
+
+
+@pytest.mark.parametrize("kind", ["3d", "6d"])
+@pytest.mark.parametrize("bad", ["x", "nan", "-1", "1" * 19, "", "1e999"])
+def test_a_flaw_in_a_long_line_is_located_as_in_a_short_one(kind, bad):
+    """The careful path converts a long line's columns in bulk and finds a flaw in chunks: the
+    error it reports is the one for the same records read up to the flawed one."""
+    rec = {"3d": ["1", "1.0", "|", "1", "2", "3", "|"],
+           "6d": ["0", "1", "|"] + ["1"] * 6 + ["|"] + ["0.5"] * 9 + ["|"]}[kind]
+    values = [k for k, t in enumerate(rec) if t != "|"]
+
+    def line(records, count):
+        text = ""
+        for r in records:
+            text += "".join("[" + b.strip() + "]" for b in " ".join(r).split("|")[:-1])
+        return f"fr 1\r\n{kind} {count} {text}\r\n".encode()
+
+    for at in (100, 127, 128, 129, 299):
+        for column in (values[0], values[1], values[-1]):
+            records = [list(rec) for _ in range(300)]
+            records[at][column] = bad
+            records[min(at + 5, 299)][values[-1]] = "y"  # a later flaw is not the one reported
+            long = parse(line(records, 300))
+            short = parse(line(records[:at + 1], at + 1))
+            if not short.errors:  # a valid value here (-1 as a quality): the later flaw counts
+                short = parse(line(records[:at + 6], at + 6))
+            assert long.errors and long.errors[0] == short.errors[0], (at, column)

@@ -111,7 +111,7 @@ def _layout_handler(layout: Layout):
             return out, 0
         if len(blocks) < nb * n:  # the line ends early, unless an earlier record has a flaw
             complete = len(blocks) // nb
-            _records_in_bulk(blocks, complete)  # raises at a flaw
+            _records_in_bulk(blocks, complete, build=False)  # raises at a flaw
             _records_one_by_one(blocks, complete + 1, complete)  # raises at its flaw or its end
         out[layout.field] = _records_in_bulk(blocks, n)
         return out, nb * n
@@ -136,10 +136,11 @@ def _layout_handler(layout: Layout):
         return tuple(records)
 
 
-    def _records_in_bulk(blocks, n):
+    def _records_in_bulk(blocks, n, build=True):
         """Records 0..n-1 (the line has at least ``nb * n`` blocks) read column by column
         with whole-column conversions; at a flaw, raises :class:`_Bad` for the first flawed
-        record (found by converting in chunks, then read by :func:`_records_one_by_one`)."""
+        record (found by converting in chunks, then read by :func:`_records_one_by_one`).
+        ``build=False``: only check them (returns None)."""
         if not n:
             return ()
         complete = n
@@ -173,6 +174,8 @@ def _layout_handler(layout: Layout):
         if bad < n:
             _records_one_by_one(blocks, bad + 1, bad)  # raises at the flaw in record ``bad``
             return _records_one_by_one(blocks, n)  # not reached: the record has a flaw
+        if not build:
+            return None
         parts = [columns[f] if f.__class__ is int else zip(*columns[f[0]:f[1]]) for f in fields]
         return tuple(map(_new, repeat(layout.record, n), zip(*parts)))
 
