@@ -124,7 +124,7 @@ class _Plan:
     """How to read the pieces of one shape with given identifiers (see the module docstring)."""
 
     __slots__ = ("fixed", "want", "head_ints", "floats", "record_ints", "fields", "records",
-                 "kinds", "groups", "frame")
+                 "kinds", "frame")
 
     def __init__(self, shape: _Shape, idents: tuple):
         fixed, want, head_ints, floats, record_ints = [], [], [], [], []
@@ -198,16 +198,16 @@ class _Plan:
         def at(slot):
             return base[slot[0]] + slot[1]
 
-        # Building the frame takes four getters and one map (see read()): ``fields`` gets every
-        # field of every record (a Ts2 is a record here) from the converted values, in order;
-        # ``records`` cuts that into one tuple per record, made into records with ``kinds``;
-        # ``groups`` makes the Frame fields from those (a Ts2, or a line's tuple of records);
-        # ``frame`` picks the Frame's fields from ``values + groups``, where ``values`` is
-        # ``(None, ())`` + the header integers + the floats + the record integers.
+        # Building the frame takes three getters and one map (see read()): ``fields`` gets
+        # every field of every record (a Ts2 is a record here) from the converted values, in
+        # order; ``records`` cuts that into one tuple per record, made into records with
+        # ``kinds``; ``frame`` picks the Frame's fields from ``values + records`` (a value, a
+        # Ts2, or a slice: one line's records), where ``values`` is ``(None, ())`` + the header
+        # integers + the floats + the record integers.
         n_values = 2 + nh + nf + len(record_ints)
         source = [0] * len(_FIELDS)  # None
         source[_FIELDS.index("unknown")] = source[_FIELDS.index("errors")] = 1  # ()
-        parts, cuts, kinds, groups = [], [], [], []
+        parts, cuts, kinds = [], [], []
 
         def add_record(kind, items):
             cuts.append(slice(len(parts), len(parts) + len(items)))
@@ -218,8 +218,7 @@ class _Plan:
             if kind is None:
                 source[index] = at(slots[0])
             else:  # ts2: one record from header integers
-                groups.append(len(kinds))
-                source[index] = n_values + len(groups) - 1
+                source[index] = n_values + len(kinds)
                 add_record(kind, [at(slot) for slot in slots])
         for index, record, records in steps:
             if not records:
@@ -230,10 +229,9 @@ class _Plan:
                 # float columns of one field are consecutive: a slice gives its tuple
                 add_record(record, [slice(at(where[f[0]]), at(where[f[1] - 1]) + 1)
                                     if isinstance(f, tuple) else at(where[f]) for f in fields])
-            groups.append(slice(first, len(kinds)))
-            source[index] = n_values + len(groups) - 1
+            source[index] = slice(n_values + first, n_values + len(kinds))
         self.fields = _getter(parts) if parts else None
-        self.records, self.kinds, self.groups = _getter(cuts), tuple(kinds), _getter(groups)
+        self.records, self.kinds = _getter(cuts), tuple(kinds)
         self.frame = itemgetter(*source)
         self.head_ints = _getter(head_ints) if head_ints else None
         self.record_ints = _getter(record_ints) if record_ints else None
@@ -324,4 +322,4 @@ class FastPath:
         if get is None:
             return _new(Frame, plan.frame(values))
         records = tuple(map(_new, plan.kinds, plan.records(get(values))))
-        return _new(Frame, plan.frame(values + plan.groups(records)))
+        return _new(Frame, plan.frame(values + records))
