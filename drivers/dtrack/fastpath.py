@@ -37,7 +37,26 @@ _TO_CUT = bytes.maketrans(b" []\r\n", b"]]]]]")
 #: (NUL, '_', tabs, control and non-ASCII bytes, other punctuation), so no shape is found.
 _DELETE = bytes(b for b in range(256)
                 if chr(b).isascii() and (chr(b).isalnum() or chr(b) in ".+-"))
-_SMALL_INTS = {str(i).encode(): i for i in range(4096)}
+
+
+class _Ints(dict):
+    """Integer tokens -> int, as the careful path reads them (``int``, at most 18 characters,
+    not negative; else KeyError or ValueError): the plain ones below 4096 are looked up, the
+    others converted."""
+
+    __slots__ = ()
+
+    def __missing__(self, tok: bytes) -> int:
+        if len(tok) > MAX_DIGITS:
+            raise KeyError(tok)
+        value = int(tok)  # ValueError when not an integer (or empty)
+        if value < 0:
+            raise KeyError(tok)
+        return value
+
+
+_SMALL_INTS = _Ints({str(i).encode(): i for i in range(4096)})
+_int_of = _SMALL_INTS.__getitem__
 _FIELDS = Frame._fields
 _TEMPLATE = [None] * len(_FIELDS)
 _TEMPLATE[_FIELDS.index("unknown")] = ()
@@ -123,7 +142,7 @@ def _shape(sk: bytes):
 class _Plan:
     """How to read the pieces of one shape with given identifiers (see the module docstring)."""
 
-    __slots__ = ("fixed", "want", "head_ints", "floats", "record_ints", "fields", "records",
+    __slots__ = ("fixed", "want", "ints", "floats", "fields", "records",
                  "kinds", "frame")
 
     def __init__(self, shape: _Shape, idents: tuple):
@@ -193,7 +212,7 @@ class _Plan:
         self.floats = _getter(floats)
         # converted values: header ints, then floats, then record ints, in one tuple
         nh, nf = len(head_ints), len(floats)
-        base = {"i": 2, "f": 2 + nh, "r": 2 + nh + nf}  # after (None, ())
+        base = {"i": 2, "r": 2 + nh, "f": 2 + nh + len(record_ints)}  # after (None, ())
 
         def at(slot):
             return base[slot[0]] + slot[1]
@@ -233,8 +252,7 @@ class _Plan:
         self.fields = _getter(parts) if parts else None
         self.records, self.kinds = _getter(cuts), tuple(kinds)
         self.frame = itemgetter(*source)
-        self.head_ints = _getter(head_ints) if head_ints else None
-        self.record_ints = _getter(record_ints) if record_ints else None
+        self.ints = _getter(head_ints + record_ints) if head_ints or record_ints else None
 
 
 def _plain_ints(toks: tuple):
@@ -250,7 +268,6 @@ def _plain_ints(toks: tuple):
 
 
 _NONE_EMPTY = (None, ())
-_small_int = _SMALL_INTS.__getitem__
 
 
 class FastPath:
@@ -294,30 +311,14 @@ class FastPath:
         total = sum(floats)
         if total - total != 0.0:  # a NaN or infinity (or an overflowing sum): careful way
             return None
-        get = plan.head_ints
+        get = plan.ints
         if get is None:
             values = _NONE_EMPTY + floats
         else:
-            toks = get(pieces)
-            joined = b"".join(toks)
             try:
-                ints = tuple(map(int, toks))  # an empty token raises
-            except ValueError:
+                values = _NONE_EMPTY + tuple(map(_int_of, get(pieces))) + floats
+            except (KeyError, ValueError):
                 return None
-            if not (joined.isdigit() and len(joined) <= MAX_DIGITS) and \
-                    (max(map(len, toks)) > MAX_DIGITS or min(ints) < 0):
-                return None  # as _plain_ints() checks
-            values = _NONE_EMPTY + ints + floats
-        get = plan.record_ints
-        if get is not None:
-            toks = get(pieces)
-            try:
-                ints = tuple(map(_small_int, toks))
-            except KeyError:
-                ints = _plain_ints(toks)
-                if ints is None:
-                    return None
-            values = values + ints
         get = plan.fields
         if get is None:
             return _new(Frame, plan.frame(values))
