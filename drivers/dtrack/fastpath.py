@@ -6,17 +6,18 @@ None means "read it the careful way", never "bad". Whatever it returns equals th
 parser's frame (a property test compares them). A datagram qualifies when every line is one
 of the table's types, no identifier repeats, and it is canonical: single blanks, no blank
 lines, blocks written ``][`` or ``] [`` holding exactly the values the type needs, each count
-written plainly, at most one blank before a line end (DTrack1), every integer a plain decimal
-of at most 18 digits, every float finite.
+written plainly, at most one blank before a line end (DTrack1), every integer one the careful
+path accepts (``int``, at most 18 characters, not negative), every float finite.
 
 How: the skeleton (the datagram with its token characters deleted: blanks, brackets, CR, LF
 and any odd byte remain) fixes where every value sits, so it is the cache key of a
 :class:`_Shape` (which gaps hold values, per line the header size and block sizes). Cutting the
 datagram at every blank, bracket, CR and LF gives one piece per gap. Per shape and identifiers
 a :class:`_Plan` holds getters (``operator.itemgetter``) for the pieces that must equal given
-bytes (identifiers, counts, empty gaps), the header integers, the floats and the record
-integers, and one getter per record over the converted values. Reading is a few C-level calls
-and one small loop per record.
+bytes (identifiers, counts, empty gaps: one tuple comparison), the integers and the floats
+(each converted by one ``map``), then three getters and one ``map`` that build every record
+and the Frame from the converted values. Reading is about thirty C-level calls, whatever the
+number of lines and records: no Python loop runs per line, record or value.
 """
 
 from __future__ import annotations
@@ -255,19 +256,8 @@ class _Plan:
         self.ints = _getter(head_ints + record_ints) if head_ints or record_ints else None
 
 
-def _plain_ints(toks: tuple):
-    """The integers of ``toks`` as the careful path reads them (``int``, at most 18 characters,
-    not negative), or None."""
-    try:
-        ints = tuple(map(int, toks))
-    except ValueError:  # not an integer, or empty
-        return None
-    if max(map(len, toks)) > MAX_DIGITS or min(ints) < 0:
-        return None
-    return ints
-
-
 _NONE_EMPTY = (None, ())
+_UNSEEN = object()
 
 
 class FastPath:
@@ -279,8 +269,8 @@ class FastPath:
     def read(self, d: bytes):
         """The frame of a canonical datagram, or None (read it the careful way)."""
         sk = d.translate(None, _DELETE)
-        shape = self._shapes.get(sk, 0)
-        if shape == 0:
+        shape = self._shapes.get(sk, _UNSEEN)
+        if shape is _UNSEEN:
             if len(sk) > MAX_SKELETON:
                 return None
             if len(self._shapes) >= _MAX_SHAPES:
@@ -292,8 +282,8 @@ class FastPath:
         plan = shape.last  # its check covers the identifiers: try it first
         if plan is None or plan.fixed(pieces) != plan.want:
             idents = shape.idents(pieces)
-            plan = shape.plans.get(idents, 0)
-            if plan == 0:
+            plan = shape.plans.get(idents, _UNSEEN)
+            if plan is _UNSEEN:
                 if len(shape.plans) >= _MAX_PLANS:
                     shape.plans.clear()
                 try:
