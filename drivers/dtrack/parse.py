@@ -149,9 +149,14 @@ def _layout_handler(layout: Layout):
         have = [len(blocks[k]) for k in range(nb)]
         starts = _starts(have)
         per_record = sum(have) + nb
-        toks = blocks.text.replace("]", " ] ").replace("[", " ").split()[:n * per_record]
+        toks = blocks.text.replace("]", " ] ").replace("[", " ").split()
+        if len(toks) > n * per_record:  # more blocks than records (an error, read later)
+            toks = toks[:n * per_record]
+            closes = toks.count("]")
+        else:  # every "]" of the line is a token of its own
+            closes = blocks.text.count("]")
         if all(map(_gt, map(int.__add__, have, one), sizes)) and \
-                len(toks) == n * per_record and toks.count("]") == n * nb and \
+                len(toks) == n * per_record and closes == n * nb and \
                 all(toks[at + h::per_record].count("]") == n for at, h in zip(starts, have)):
             columns = [toks[at + c::per_record] for at, size in zip(starts, sizes)
                        for c in range(size)]
@@ -193,8 +198,10 @@ def _starts(sizes):
 
 def _int_column(col: list):
     """The integers of ``col`` as :func:`_int_at` reads them, or None at any flaw."""
-    if not col:
-        return []
+    try:
+        return list(map(_small_int, col))  # ids: usually plain and small
+    except KeyError:
+        pass
     if max(map(len, col)) > _MAX_DIGITS:
         return None
     try:
@@ -228,6 +235,7 @@ def _first_bad(col: list, is_int: bool, limit: int) -> int:
 
 
 _CHUNK = 64
+_small_int = {str(i): i for i in range(4096)}.__getitem__
 
 
 # ---- the value-dependent lines: hand-written handlers -------------------------------------
