@@ -6,17 +6,18 @@ None means "read it the careful way", never "bad". Whatever it returns equals th
 parser's frame (a property test compares them). A datagram qualifies when every line is one
 of the table's types, no identifier repeats, and it is canonical: single blanks, no blank
 lines, blocks written ``][`` or ``] [`` holding exactly the values the type needs, each count
-written plainly, at most one blank before a line end (DTrack1), every integer a plain decimal
-of at most 18 digits, every float finite.
+written plainly, at most one blank before a line end (DTrack1), every integer one the careful
+path accepts (``int``, at most 18 characters, not negative), every float finite.
 
 How: the skeleton (the datagram with its token characters deleted: blanks, brackets, CR, LF
 and any odd byte remain) fixes where every value sits, so it is the cache key of a
 :class:`_Shape` (which gaps hold values, per line the header size and block sizes). Cutting the
 datagram at every blank, bracket, CR and LF gives one piece per gap. Per shape and identifiers
 a :class:`_Plan` holds getters (``operator.itemgetter``) for the pieces that must equal given
-bytes (identifiers, counts, empty gaps), the header integers, the floats and the record
-integers, and one getter per record over the converted values. Reading is a few C-level calls
-and one small loop per record.
+bytes (identifiers, counts, empty gaps: one tuple comparison), the integers and the floats
+(each converted by one ``map``), then three getters and one ``map`` that build every record
+and the Frame from the converted values. Reading is about thirty C-level calls, whatever the
+number of lines and records: no Python loop runs per line, record or value.
 """
 
 from __future__ import annotations
@@ -37,7 +38,26 @@ _TO_CUT = bytes.maketrans(b" []\r\n", b"]]]]]")
 #: (NUL, '_', tabs, control and non-ASCII bytes, other punctuation), so no shape is found.
 _DELETE = bytes(b for b in range(256)
                 if chr(b).isascii() and (chr(b).isalnum() or chr(b) in ".+-"))
-_SMALL_INTS = {str(i).encode(): i for i in range(4096)}
+
+
+class _Ints(dict):
+    """Integer tokens -> int, as the careful path reads them (``int``, at most 18 characters,
+    not negative; else KeyError or ValueError): the plain ones below 4096 are looked up, the
+    others converted."""
+
+    __slots__ = ()
+
+    def __missing__(self, tok: bytes) -> int:
+        if len(tok) > MAX_DIGITS:
+            raise KeyError(tok)
+        value = int(tok)  # ValueError when not an integer (or empty)
+        if value < 0:
+            raise KeyError(tok)
+        return value
+
+
+_SMALL_INTS = _Ints({str(i).encode(): i for i in range(4096)})
+_int_of = _SMALL_INTS.__getitem__
 _FIELDS = Frame._fields
 _TEMPLATE = [None] * len(_FIELDS)
 _TEMPLATE[_FIELDS.index("unknown")] = ()
@@ -61,30 +81,36 @@ class _Shape:
     of its header values, block sizes, pieces of its record values); ``values`` = the pieces
     that hold a value (all others must be empty)."""
 
-    __slots__ = ("lines", "values", "idents", "plans")
+    __slots__ = ("lines", "values", "n_pieces", "idents", "plans", "last")
 
-    def __init__(self, lines, values):
-        self.lines, self.values = lines, values
+    def __init__(self, lines, values, n_pieces):
+        self.lines, self.values, self.n_pieces = lines, values, n_pieces
         self.idents = _getter([line[0] for line in lines])
         self.plans: dict = {}
+        self.last = None  # the plan that read this shape last
 
 
 def _shape(sk: bytes):
     """The :class:`_Shape` of a skeleton, or None when it is not canonical."""
     # value gaps: after a line start, after '[', after a blank not followed by '['
+    # or a line end (a blank after ']' before a line end or at the end is DTrack1's trailing
+    # blank; in a line without blocks, read() and _Plan take the last gap as such)
     values = []
-    prev = 10
+    prev = prev2 = 10
     for g, c in enumerate(sk):
-        if prev == 91 or (prev == 32 and c != 91) or (prev in (10, 13) and c not in (10, 13)):
+        if prev == 91 or (prev == 32 and c != 91 and not (prev2 == 93 and c in b"\r\n")) or \
+                (prev in (10, 13) and c not in (10, 13)):
             values.append(g)
-        prev = c
-    if prev == 91 or prev == 32:
+        prev2, prev = prev, c
+    if prev == 91 or (prev == 32 and prev2 != 93):
         values.append(len(sk))
     lines = []
     v = 0  # index into values
     offset = 0
     for ls in sk.splitlines(keepends=True):
         body = ls.rstrip(b"\r\n")
+        if body[-2:] == b"] ":
+            body = body[:-1]  # DTrack1's "] \r\n"
         if not body:
             return None  # a blank line, or a line of one token
         i = body.find(b"[")
@@ -111,20 +137,24 @@ def _shape(sk: bytes):
         offset += len(ls)
     if not lines or v != len(values):
         return None
-    return _Shape(tuple(lines), values)
+    return _Shape(tuple(lines), values, len(sk) + 1)
 
 
 class _Plan:
     """How to read the pieces of one shape with given identifiers (see the module docstring)."""
 
-    __slots__ = ("fixed", "want", "head_ints", "floats", "record_ints", "steps", "n_head",
-                 "n_floats", "n_values")
+    __slots__ = ("fixed", "want", "ints", "floats", "fields", "records",
+                 "kinds", "frame")
 
     def __init__(self, shape: _Shape, idents: tuple):
         fixed, want, head_ints, floats, record_ints = [], [], [], [], []
         head_slots, float_slots, steps = [], [], []
+        dropped = []  # lines without blocks ending in a blank (DTrack1): their last gap is empty
         for (ident_at, head_at, sizes, value_at), ident in zip(shape.lines, idents):
             layout = _LAYOUTS.get(ident)
+            if layout is not None and not sizes and len(head_at) == len(layout.head) + 1:
+                dropped.append(head_at[-1])
+                head_at = head_at[:-1]
             if layout is None or len(head_at) != len(layout.head):
                 raise LookupError
             n = 0
@@ -174,49 +204,60 @@ class _Plan:
             steps.append((_FIELDS.index(layout.field), layout.record, records))
         if len(set(idents)) != len(idents):
             raise LookupError
-        # the identifiers and counts must be these; the gaps that must be empty are checked by
-        # counting: every value gap holds text (an empty one fails its conversion), so exactly
-        # ``n_values`` pieces may be non-empty
-        self.fixed = _getter(fixed)
-        self.want = tuple(want)
-        self.n_values = len(shape.values)
-        self.head_ints, self.floats = _getter(head_ints), _getter(floats)
-        self.record_ints = _getter(record_ints)
+        # the identifiers and counts must be these, and every other gap than the values' empty
+        # (a value gap holds text: an empty one fails its conversion)
+        used = set(shape.values).difference(dropped)
+        empty = [g for g in range(shape.n_pieces) if g not in used]
+        self.fixed = _getter(fixed + empty)
+        self.want = tuple(want) + (b"",) * len(empty)
+        self.floats = _getter(floats)
         # converted values: header ints, then floats, then record ints, in one tuple
         nh, nf = len(head_ints), len(floats)
-        base = {"i": 0, "f": nh, "r": nh + nf}
+        base = {"i": 2, "r": 2 + nh, "f": 2 + nh + len(record_ints)}  # after (None, ())
 
         def at(slot):
             return base[slot[0]] + slot[1]
 
-        self.steps = []
+        # Building the frame takes three getters and one map (see read()): ``fields`` gets
+        # every field of every record (a Ts2 is a record here) from the converted values, in
+        # order; ``records`` cuts that into one tuple per record, made into records with
+        # ``kinds``; ``frame`` picks the Frame's fields from ``values + records`` (a value, a
+        # Ts2, or a slice: one line's records), where ``values`` is ``(None, ())`` + the header
+        # integers + the floats + the record integers.
+        n_values = 2 + nh + nf + len(record_ints)
+        source = [0] * len(_FIELDS)  # None
+        source[_FIELDS.index("unknown")] = source[_FIELDS.index("errors")] = 1  # ()
+        parts, cuts, kinds = [], [], []
+
+        def add_record(kind, items):
+            cuts.append(slice(len(parts), len(parts) + len(items)))
+            parts.extend(items)
+            kinds.append(kind)
+
         for index, kind, slots in head_slots + float_slots:
             if kind is None:
-                self.steps.append((index, None, itemgetter(at(slots[0]))))
-            else:
-                self.steps.append((index, kind, _getter([at(s) for s in slots])))
+                source[index] = at(slots[0])
+            else:  # ts2: one record from header integers
+                source[index] = n_values + len(kinds)
+                add_record(kind, [at(slot) for slot in slots])
         for index, record, records in steps:
-            # one getter for every field of every record of the line, in order; read() groups
-            # them by the record's number of fields
-            parts = []
+            if not records:
+                source[index] = 1  # a count of 0: ()
+                continue
+            first = len(kinds)
             for fields, where in records:
-                for f in fields:
-                    if isinstance(f, tuple):  # float columns of one record are consecutive
-                        parts.append(slice(at(where[f[0]]), at(where[f[1] - 1]) + 1))
-                    else:
-                        parts.append(at(where[f]))
-            width = len(records[0][0]) if records else 0
-            self.steps.append((index, record, (_getter(parts), width, len(records))))
-        self.n_head, self.n_floats = nh, nf
+                # float columns of one field are consecutive: a slice gives its tuple
+                add_record(record, [slice(at(where[f[0]]), at(where[f[1] - 1]) + 1)
+                                    if isinstance(f, tuple) else at(where[f]) for f in fields])
+            source[index] = slice(n_values + first, n_values + len(kinds))
+        self.fields = _getter(parts) if parts else None
+        self.records, self.kinds = _getter(cuts), tuple(kinds)
+        self.frame = itemgetter(*source)
+        self.ints = _getter(head_ints + record_ints) if head_ints or record_ints else None
 
 
-def _plain_ints(toks: tuple):
-    """The integers of ``toks`` when all are plain decimals of at most 18 digits, else None."""
-    if not toks:
-        return ()
-    if not b"".join(toks).isdigit() or not all(toks) or max(map(len, toks)) > MAX_DIGITS:
-        return None
-    return tuple(map(int, toks))
+_NONE_EMPTY = (None, ())
+_UNSEEN = object()
 
 
 class FastPath:
@@ -227,13 +268,9 @@ class FastPath:
 
     def read(self, d: bytes):
         """The frame of a canonical datagram, or None (read it the careful way)."""
-        if b" \r" in d or b" \n" in d:  # DTrack1's "] \r\n": one blank before the line end
-            d = d.replace(b" \r", b"\r").replace(b" \n", b"\n")
-        if d[-1:] == b" ":
-            d = d[:-1]
         sk = d.translate(None, _DELETE)
-        shape = self._shapes.get(sk, 0)
-        if shape == 0:
+        shape = self._shapes.get(sk, _UNSEEN)
+        if shape is _UNSEEN:
             if len(sk) > MAX_SKELETON:
                 return None
             if len(self._shapes) >= _MAX_SHAPES:
@@ -242,22 +279,21 @@ class FastPath:
         if shape is None:
             return None
         pieces = d.translate(_TO_CUT).split(b"]")
-        idents = shape.idents(pieces)
-        plan = shape.plans.get(idents, 0)
-        if plan == 0:
-            if len(shape.plans) >= _MAX_PLANS:
-                shape.plans.clear()
-            try:
-                plan = _Plan(shape, idents)
-            except LookupError:
-                plan = None
-            shape.plans[idents] = plan
-        if plan is None or plan.fixed(pieces) != plan.want or \
-                len(pieces) - pieces.count(b"") != plan.n_values:
-            return None
-        values = _plain_ints(plan.head_ints(pieces))
-        if values is None:
-            return None
+        plan = shape.last  # its check covers the identifiers: try it first
+        if plan is None or plan.fixed(pieces) != plan.want:
+            idents = shape.idents(pieces)
+            plan = shape.plans.get(idents, _UNSEEN)
+            if plan is _UNSEEN:
+                if len(shape.plans) >= _MAX_PLANS:
+                    shape.plans.clear()
+                try:
+                    plan = _Plan(shape, idents)
+                except LookupError:
+                    plan = None
+                shape.plans[idents] = plan
+            if plan is None or plan.fixed(pieces) != plan.want:
+                return None
+            shape.last = plan
         try:
             floats = tuple(map(float, plan.floats(pieces)))
         except ValueError:
@@ -265,24 +301,16 @@ class FastPath:
         total = sum(floats)
         if total - total != 0.0:  # a NaN or infinity (or an overflowing sum): careful way
             return None
-        toks = plan.record_ints(pieces)
-        try:
-            ints = tuple(map(_SMALL_INTS.__getitem__, toks))
-        except KeyError:
-            ints = _plain_ints(toks)
-            if ints is None:
+        get = plan.ints
+        if get is None:
+            values = _NONE_EMPTY + floats
+        else:
+            try:
+                values = _NONE_EMPTY + tuple(map(_int_of, get(pieces))) + floats
+            except (KeyError, ValueError):
                 return None
-        values = values + floats + ints
-        out = _TEMPLATE.copy()
-        for index, kind, get in plan.steps:
-            if kind is None:
-                out[index] = get(values)
-            elif get.__class__ is tuple:
-                getter, width, n = get
-                fields = getter(values) if n else ()
-                if width == 1:
-                    fields = (fields,)
-                out[index] = tuple(map(_new, repeat(kind, n), zip(*[iter(fields)] * width)))
-            else:
-                out[index] = _new(kind, get(values))
-        return _new(Frame, out)
+        get = plan.fields
+        if get is None:
+            return _new(Frame, plan.frame(values))
+        records = tuple(map(_new, plan.kinds, plan.records(get(values))))
+        return _new(Frame, plan.frame(values + records))
