@@ -19,6 +19,9 @@ def register(sub) -> None:
     parser.add_argument("--quick", action="store_true", help="fewer repeats (noisier)")
     parser.add_argument("--only", action="append", metavar="SUITE", choices=[n[len("bench_"):] for n in SUITES],
                         help="run only this suite (repeatable): " + ", ".join(n[len("bench_"):] for n in SUITES))
+    parser.add_argument("--fuzz", action="store_true",
+                        help="the readers' fuzz campaign (BVH, ASF/AMC, TOML: 60 s, 10 s with --quick): "
+                             "cases, cases/s, failures; alone, or beside the --only suites")
     parser.set_defaults(func=run)
 
 
@@ -31,7 +34,9 @@ def run(args) -> int:
     except DataDirError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    names = [n for n in SUITES if not args.only or n[len("bench_"):] in args.only]
+    fuzz = getattr(args, "fuzz", False)
+    names = [n for n in SUITES if (args.only and n[len("bench_"):] in args.only) or not (args.only or fuzz)]
+    names += ["bench_fuzz"] if fuzz else []
     suites = [importlib.import_module(f"vrfighter.bench.{n}") for n in names]
     figures = [fig for suite in suites for fig in suite.run(data.path, quick=args.quick)]
     if args.json:
