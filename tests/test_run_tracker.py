@@ -73,7 +73,10 @@ class Run:
             pytest.fail("vrfighter run did not start listening:\n" + "".join(self.stderr))
 
     def finish(self, timeout: float = 120.0):
-        out, _ = self.proc.communicate(timeout=timeout)
+        # stdout read here and stderr only by the reader thread (communicate() would also read
+        # stderr and could take its last lines away from the thread)
+        out = self.proc.stdout.read()
+        self.proc.wait(timeout=timeout)
         self._reader.join(5.0)
         return self.proc.returncode, json.loads(out), "".join(self.stderr), read_events(self.log)
 
