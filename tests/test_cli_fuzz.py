@@ -100,11 +100,10 @@ BASELINE: dict[str, list[str]] = {
                    "--only", "cmu-mocap"],
     "data survey": [],
 }
-EXTRA_CODES = {"tracker listen": {1}, "tracker record": {1}, "data fetch": {1}, "rig check": {1}, "rig show": {1},
-               "run": {3}}
-"""Exit codes a command documents besides 0 and 2 (1: nothing arrived / a download failed / the
-rig file is invalid: ``rig check`` is a validator; 3: ``run``'s tracker never delivered, which a
-0.2 s session on a busy machine may see before the simulator's first datagram)."""
+EXTRA_CODES = {"tracker listen": {1}, "tracker record": {1}, "data fetch": {1}, "run": {3}}
+"""Exit codes a command documents besides 0 and 2 (1: nothing arrived / a download failed; 3:
+``run``'s tracker never delivered, which a 0.2 s session on a busy machine may see before the
+simulator's first datagram)."""
 SLOW = {"run": ("binary", "truncated"), "render-still": ("binary", "truncated")}
 """Commands whose start-up costs a second: only these broken-file kinds."""
 NO_BASELINE_RUN = {"bench", "node"}

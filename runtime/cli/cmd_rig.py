@@ -150,13 +150,14 @@ def run_list(args) -> int:
 
 
 def run_show(args) -> int:
-    """``rig show``: the rig file as normalised TOML; exit 0, or 1 when it is invalid."""
+    """``rig show``: the rig file as normalised TOML; exit 0, or 2 when it is invalid (one line per
+    problem, each naming the file and field)."""
     from vrfighter.rig.rigfile import RigFileError, dump_rig, load_rig
 
     try:
         rig = load_rig(args.file)
     except RigFileError as err:
         print(str(err), file=sys.stderr)
-        return 1
+        return 2
     sys.stdout.write(dump_rig(rig, header=f"vrfighter rig file (normalised from {rig.source})"))
     return 0
