@@ -38,7 +38,7 @@ def _adapter(db, chars, retriever, guard, name, limb, target):
 def _frames(db, chars, retriever, guard, name, limb, target):
     ad = _adapter(db, chars, retriever, guard, name, limb, target)
     times, groups = [], set()
-    while ad.strike_state is not None or ad._prev is not None:
+    while ad.playing:
         t = time.perf_counter()
         pose = ad.step(DT)
         times.append(time.perf_counter() - t)
@@ -50,7 +50,7 @@ def _frames(db, chars, retriever, guard, name, limb, target):
 def _three_groups_case(db, chars, retriever, guard):
     for name, limb, target in THREE_GROUP_CANDIDATES:
         ad = _adapter(db, chars, retriever, guard, name, limb, target)
-        while ad.strike_state is not None or ad._prev is not None:
+        while ad.playing:
             ad.step(DT)
         if ad.hits and all(g in ad.hits[0].groups for g in THREE_GROUPS):
             return name, limb, target

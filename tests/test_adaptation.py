@@ -34,7 +34,7 @@ def run_strike(world, name, kind, target, *, mode="fixed", on_frame=None, max_fr
     sel = retriever.search(ad.current_pose(), chars[name], Request.make(LIMB[kind], target))
     ad.strike_selection(sel, db, mode=mode)
     poses = []
-    while (ad.strike_state is not None or ad._prev is not None) and len(poses) < max_frames:
+    while ad.playing and len(poses) < max_frames:
         if on_frame:
             on_frame(ad, len(poses))
         poses.append(ad.step(DT))
@@ -323,7 +323,7 @@ def test_strike_started_mid_loop_hits_within_1cm(world, loop, kind, idle_s):
     sel = retriever.search(ad.current_pose(), chars["man"], Request.make(LIMB[kind], CONTINUITY_TARGETS[kind]))
     ad.strike_selection(sel, db)
     poses = []
-    while (ad.strike_state is not None or ad._prev is not None) and len(poses) < 1500:
+    while ad.playing and len(poses) < 1500:
         poses.append(ad.step(DT))
     assert len(ad.hits) == 1 and ad.hits[0].error < 0.01
     assert _max_step(poses) < STEP_BOUND_M
